@@ -44,10 +44,31 @@ use serde::Deserialize;
 use crate::link::servo::ServoConfig;
 use crate::link::{OutputConfig, Outputs};
 use crate::pose::smooth::SmoothingParams;
-use crate::track::params::{MarkerParams, ParamOverrides};
+use crate::track::params::MarkerParams;
+use crate::track::MarkerSpec;
 
 /// Most markers one run tracks (names the capacity of per-frame fixed-size storage).
-pub const MAX_MARKERS: usize = 16;
+pub use crate::track::MAX_MARKERS;
+
+macro_rules! define_overrides {
+    ($( $(#[doc = $doc:literal])* $name:ident : $ty:ty = $default:expr, check $check:expr ;)*) => {
+        /// The tracker parameters, each optional: a `[tracker]` or `[marker.tracker]` table.
+        #[derive(Clone, Copy, Debug, Default, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        pub struct ParamOverrides {
+            $( pub $name: Option<$ty>, )*
+        }
+
+        impl ParamOverrides {
+            /// Writes the fields that are set over `p`.
+            pub fn apply(&self, p: &mut MarkerParams) -> Result<(), String> {
+                $( if let Some(v) = self.$name { p.$name = v; } )*
+                Ok(())
+            }
+        }
+    };
+}
+crate::track::params::marker_params!(define_overrides);
 
 /// A loaded, validated configuration. Paths are resolved against the config's folder.
 #[derive(Clone, Debug)]
@@ -94,6 +115,22 @@ pub struct MarkerConfig {
     pub color: [u8; 3],
     /// Defaults, then `[tracker]`, then this marker's `[marker.tracker]`.
     pub params: MarkerParams,
+}
+
+impl MarkerConfig {
+    /// What a camera's tracker is given of this marker.
+    pub fn spec(&self) -> MarkerSpec {
+        MarkerSpec {
+            name: self.name.clone(),
+            color: self.color,
+            params: self.params,
+        }
+    }
+}
+
+/// The tracker's view of every configured marker.
+pub fn marker_specs(markers: &[MarkerConfig]) -> Vec<MarkerSpec> {
+    markers.iter().map(MarkerConfig::spec).collect()
 }
 
 /// Stereo stage parameters.

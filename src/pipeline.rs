@@ -76,8 +76,9 @@ impl Pipeline {
     pub fn new(config: &Config, calibration: StereoCalibration, seed: u64) -> Pipeline {
         let markers = &config.markers;
         let arm = ARM_MARKERS.map(|name| markers.iter().position(|m| m.name == name));
-        let left = CameraTracker::new(markers, config.left.width, config.left.height, seed, 0);
-        let right = left.sibling(markers, config.right.width, config.right.height, seed, 1);
+        let specs = crate::config::marker_specs(markers);
+        let left = CameraTracker::new(&specs, config.left.width, config.left.height, seed, 0);
+        let right = left.sibling(&specs, config.right.width, config.right.height, seed, 1);
         let unknown = MarkerResult {
             left: MarkerView::UNKNOWN,
             right: MarkerView::UNKNOWN,

@@ -299,7 +299,7 @@ mod tests {
     fn draws_near_the_marker_and_nowhere_else() {
         let (w, h) = (96, 64);
         let ms = [marker("a")];
-        let mut t = CameraTracker::new(&ms, w, h, 3, 0);
+        let mut t = CameraTracker::new(&crate::config::marker_specs(&ms), w, h, 3, 0);
         let src = frame(w, h, Some((30.0, 30.0, 6.0)));
         let f = YuyvFrame::new_checked(&src[..], w, h).unwrap();
         t.step(&f);
@@ -330,7 +330,7 @@ mod tests {
     fn a_lost_marker_gets_a_dashed_circle_at_its_last_position() {
         let (w, h) = (96, 64);
         let ms = [marker("a")];
-        let mut t = CameraTracker::new(&ms, w, h, 3, 0);
+        let mut t = CameraTracker::new(&crate::config::marker_specs(&ms), w, h, 3, 0);
         let with = frame(w, h, Some((30.0, 30.0, 6.0)));
         let without = frame(w, h, None);
         for b in [&with, &with, &without] {
@@ -366,7 +366,7 @@ mod tests {
     #[test]
     fn annotate_rejects_a_wrong_sized_buffer() {
         let ms = [marker("a")];
-        let t = CameraTracker::new(&ms, 8, 2, 3, 0);
+        let t = CameraTracker::new(&crate::config::marker_specs(&ms), 8, 2, 3, 0);
         let src = frame(8, 2, None);
         let f = YuyvFrame::new_checked(&src[..], 8, 2).unwrap();
         let mut out = vec![0u8; 4];

@@ -20,20 +20,22 @@
 //! quantiles (one 32-bit draw per particle per frame), so a run is reproducible bit for bit
 //! on every CPU. Storage is allocated in [`CameraTracker::new`].
 
+mod filter;
+mod noise;
 pub mod params;
 pub mod region;
+mod search;
 
 use std::sync::Arc;
 
 use heapless::Vec as HVec;
-use rand::RngCore;
 use rand_pcg::Pcg32;
 
 use crate::color::{ColorModel, RegionTable};
-use crate::config::{MarkerConfig, MAX_MARKERS};
 use crate::frame::YuyvFrame;
+use noise::noise_mult;
 use params::MarkerParams;
-use region::{Blob, Blobs, RegionScanner};
+use region::{Blobs, RegionScanner};
 
 /// Pixel step of the region scan.
 pub const SCAN_STEP: u32 = 2;
@@ -41,6 +43,22 @@ pub const SCAN_STEP: u32 = 2;
 /// A recovered marker's particles start with the velocity implied by its last known
 /// position if it was lost at most this many frames ago.
 const VELOCITY_MEMORY_FRAMES: u64 = 5;
+
+/// Most markers one tracker follows (names the capacity of per-frame fixed-size storage).
+pub const MAX_MARKERS: usize = 16;
+
+/// What a camera's tracker needs to know of one marker: the app's config turns its
+/// `[[marker]]` tables into these (the tracker never sees config files).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MarkerSpec {
+    /// The marker's name; `r_*` and `l_*` order same-colour markers in the image at the
+    /// T-pose (the person's right is on the image's left).
+    pub name: String,
+    /// sRGB colour of the marker as this camera sees it. Equal colours make a same-colour
+    /// group.
+    pub color: [u8; 3],
+    pub params: MarkerParams,
+}
 
 /// A position in Q8 fixed-point pixels (`x / 256.0` is the pixel coordinate).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -233,108 +251,9 @@ fn image_order(name: &str) -> u8 {
     }
 }
 
-/// `NORMAL[i]`: the standard normal quantile at `(i + 0.5) / 256`, rescaled so the 256
-/// values have exactly unit variance, in Q16. A uniform byte indexes it to draw a
-/// Gaussian sample (truncated at ±2.9σ); one 32-bit draw gives four. Computed at compile
-/// time by bisection on an erf series (+ - * / only), so it is the same on every CPU.
-const NORMAL: [i32; 256] = normal_table();
-
-const fn erf(z: f64) -> f64 {
-    // erf z = 2/√π Σ (-1)^n z^(2n+1) / (n! (2n+1)); |z| <= 2.1 here, 60 terms are plenty.
-    let mut sum = 0.0;
-    let mut term = z; // (-1)^n z^(2n+1) / n!
-    let mut n = 0;
-    while n < 60 {
-        sum += term / (2 * n + 1) as f64;
-        n += 1;
-        term = -term * z * z / n as f64;
-    }
-    sum * std::f64::consts::FRAC_2_SQRT_PI
-}
-
-const fn normal_table() -> [i32; 256] {
-    let mut q = [0.0f64; 256];
-    let mut i = 0;
-    while i < 256 {
-        let p = (i as f64 + 0.5) / 256.0;
-        let (mut lo, mut hi) = (-4.0f64, 4.0f64);
-        let mut k = 0;
-        while k < 60 {
-            let mid = (lo + hi) / 2.0;
-            // Φ(x) = (1 + erf(x/√2)) / 2
-            if 0.5 * (1.0 + erf(mid * std::f64::consts::FRAC_1_SQRT_2)) < p {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-            k += 1;
-        }
-        q[i] = (lo + hi) / 2.0;
-        i += 1;
-    }
-    let mut var = 0.0;
-    i = 0;
-    while i < 256 {
-        var += q[i] * q[i] / 256.0;
-        i += 1;
-    }
-    let r = inv_sqrt(var);
-    let mut t = [0i32; 256];
-    i = 0;
-    while i < 256 {
-        let v = q[i] * r * 65536.0;
-        t[i] = if v >= 0.0 {
-            (v + 0.5) as i32
-        } else {
-            (v - 0.5) as i32
-        };
-        i += 1;
-    }
-    t
-}
-
-/// `1/sqrt(v)` for `v` near 1, by Newton's method (`f64::sqrt` is not const).
-const fn inv_sqrt(v: f64) -> f64 {
-    let mut r = 1.0;
-    let mut k = 0;
-    while k < 30 {
-        r *= 1.5 - 0.5 * v * r * r;
-        k += 1;
-    }
-    r
-}
-
-/// A noise scale: standard deviation in Q8 px.
-fn noise_mult(sd_px: f64) -> i32 {
-    (sd_px * 256.0).round() as i32
-}
-
-/// Zero-mean Gaussian noise in Q8 px from one random byte; `sd` from [`noise_mult`].
-#[inline]
-fn gauss(byte: u32, sd: i32) -> i32 {
-    ((NORMAL[(byte & 0xff) as usize] as i64 * sd as i64) >> 16) as i32
-}
-
-/// Four independent Gaussian draws (x, y, vx, vy) from one 32-bit random number.
-#[inline]
-fn noise4(rng: &mut Pcg32, pos: i32, vel: i32) -> [i32; 4] {
-    let r = rng.next_u32();
-    [
-        gauss(r, pos),
-        gauss(r >> 8, pos),
-        gauss(r >> 16, vel),
-        gauss(r >> 24, vel),
-    ]
-}
-
-/// Radius (Q8 px) of a disk of `area` pixels: `256·sqrt(area/π)`, π ≈ 355/113.
-fn radius_of_area(area: u32) -> i32 {
-    ((area as u64 * 65536 * 113 / 355).isqrt()) as i32
-}
-
 impl CameraTracker {
     /// A tracker for `width` x `height` frames. `seed` and `camera` seed its RNG.
-    pub fn new(markers: &[MarkerConfig], width: u32, height: u32, seed: u64, camera: u64) -> Self {
+    pub fn new(markers: &[MarkerSpec], width: u32, height: u32, seed: u64, camera: u64) -> Self {
         Self::with_table(markers, None, width, height, seed, camera)
     }
 
@@ -342,7 +261,7 @@ impl CameraTracker {
     /// (building one takes a few milliseconds).
     pub fn sibling(
         &self,
-        markers: &[MarkerConfig],
+        markers: &[MarkerSpec],
         width: u32,
         height: u32,
         seed: u64,
@@ -359,7 +278,7 @@ impl CameraTracker {
     }
 
     fn with_table(
-        markers: &[MarkerConfig],
+        markers: &[MarkerSpec],
         table: Option<Arc<RegionTable>>,
         width: u32,
         height: u32,
@@ -601,342 +520,6 @@ impl CameraTracker {
             };
         }
     }
-
-    /// Whether phase 2 has anything to do this frame.
-    pub fn needs_search(&self) -> bool {
-        self.markers.iter().any(|m| {
-            m.state == MarkerState::Searching || (m.state == MarkerState::Lost && m.p.recovery)
-        })
-    }
-
-    /// Phase 2: scan for the colour groups with searching or lost members, initialise
-    /// and recover.
-    pub fn search_phase<T: AsRef<[u8]>>(&mut self, frame: &YuyvFrame<T>) {
-        if !self.needs_search() {
-            return;
-        }
-        let mut wanted = [false; MAX_MARKERS];
-        for m in &self.markers {
-            if m.state == MarkerState::Searching || (m.state == MarkerState::Lost && m.p.recovery) {
-                wanted[m.group] = true;
-            }
-        }
-        self.scan_groups(frame, &wanted);
-        for (g, &want) in wanted.iter().enumerate().take(self.groups.len()) {
-            if !want {
-                continue;
-            }
-            let all_searching = self.groups[g]
-                .members
-                .iter()
-                .all(|&i| self.markers[i].state == MarkerState::Searching);
-            if all_searching {
-                self.initialise(g, frame);
-            } else {
-                for k in 0..self.groups[g].members.len() {
-                    let i = self.groups[g].members[k];
-                    let m = &self.markers[i];
-                    if m.state == MarkerState::Lost && m.p.recovery {
-                        self.recover(i, frame);
-                    }
-                }
-            }
-        }
-    }
-
-    /// Scans the whole frame for every group (used by benchmarks).
-    pub fn scan_all<T: AsRef<[u8]>>(&mut self, frame: &YuyvFrame<T>) -> usize {
-        let wanted = [true; MAX_MARKERS];
-        self.scan_groups(frame, &wanted);
-        self.blobs.iter().map(|b| b.len()).sum()
-    }
-
-    fn scan_groups<T: AsRef<[u8]>>(&mut self, frame: &YuyvFrame<T>, wanted: &[bool]) {
-        let bits = wanted
-            .iter()
-            .take(self.groups.len())
-            .enumerate()
-            .fold(0u16, |b, (g, &w)| if w { b | 1 << g } else { b });
-        self.scanner
-            .scan(frame, &self.table, bits, &self.min_area, &mut self.blobs);
-    }
-
-    /// T-pose initialisation of group `g`: its `k` members take the `k` largest
-    /// marker-like regions, assigned left to right in the image.
-    fn initialise<T: AsRef<[u8]>>(&mut self, g: usize, frame: &YuyvFrame<T>) {
-        let k = self.groups[g].members.len();
-        let mut chosen: HVec<Blob, MAX_MARKERS> = HVec::new();
-        for b in self.blobs[g].iter().filter(|b| b.is_marker_like()).take(k) {
-            let _ = chosen.push(*b);
-        }
-        if chosen.len() < k {
-            return;
-        }
-        chosen.sort_unstable_by_key(|b| (b.cx, b.cy));
-        for (j, blob) in chosen.iter().enumerate() {
-            let i = self.groups[g].members[j];
-            self.spawn(i, blob, None);
-            self.track_one(i, frame, false);
-        }
-    }
-
-    /// Recovery of lost marker `i`: the free marker-like region nearest its last position.
-    fn recover<T: AsRef<[u8]>>(&mut self, i: usize, frame: &YuyvFrame<T>) {
-        let g = self.markers[i].group;
-        let last = self.markers[i].last_known;
-        let mut best: Option<(i64, Blob)> = None;
-        'blob: for b in self.blobs[g].iter().filter(|b| b.is_marker_like()) {
-            for &j in self.groups[g].members.iter() {
-                if j == i {
-                    continue;
-                }
-                if let Some(p) = self.views[j].position {
-                    let margin = 2 + (self.markers[j].radius_q8 >> 8);
-                    if b.contains_q8(p.x, p.y, margin) {
-                        continue 'blob;
-                    }
-                }
-            }
-            let score = match last {
-                Some((p, _)) => p.dist2(b.cx, b.cy),
-                None => -(b.area as i64),
-            };
-            if best.is_none_or(|(s, _)| score < s) {
-                best = Some((score, *b));
-            }
-        }
-        if let Some((_, blob)) = best {
-            self.views[i].recoveries += 1;
-            self.spawn(i, &blob, last);
-            self.track_one(i, frame, false);
-        }
-    }
-
-    /// Drops marker `i`'s particles and spawns new ones over `blob`.
-    fn spawn(&mut self, i: usize, blob: &Blob, last: Option<(Point, u64)>) {
-        let frame = self.frame();
-        let m = &mut self.markers[i];
-        m.radius_q8 = radius_of_area(blob.area).max(256);
-        let spread = noise_mult(m.radius_q8 as f64 / 256.0 / 2.0);
-        let (vx, vy, vspread) = match last {
-            Some((p, at)) if frame > at && frame - at <= VELOCITY_MEMORY_FRAMES => {
-                let gap = (frame - at) as i32;
-                ((blob.cx - p.x) / gap, (blob.cy - p.y) / gap, m.vel_mult)
-            }
-            _ => (0, 0, m.vel_mult),
-        };
-        for pt in m.particles.iter_mut() {
-            let [nx, ny, nvx, nvy] = noise4(&mut self.rng, spread, vspread);
-            *pt = Particle {
-                x: blob.cx + nx,
-                y: blob.cy + ny,
-                vx: vx + nvx,
-                vy: vy + nvy,
-            };
-        }
-        m.state = MarkerState::Tracked;
-        self.views[i].recovered = true;
-        // The restriction compares against this marker's own previous position: after a
-        // respawn that is the region it was found in.
-        self.prev[i] = Some(Point {
-            x: blob.cx,
-            y: blob.cy,
-        });
-        self.prev_at[i] = frame;
-    }
-
-    /// One filter iteration for marker `i`; `predict` is false right after a spawn.
-    fn track_one<T: AsRef<[u8]>>(&mut self, i: usize, frame: &YuyvFrame<T>, predict: bool) {
-        let CameraTracker {
-            markers,
-            prev,
-            prev_at,
-            views,
-            rng,
-            groups,
-            table,
-            ..
-        } = self;
-        let m = &mut markers[i];
-        let bit = 1u16 << m.group;
-        let Some(own) = prev[i] else {
-            m.state = MarkerState::Lost;
-            views[i] = MarkerView {
-                state: MarkerState::Lost,
-                recoveries: views[i].recoveries,
-                ..MarkerView::UNKNOWN
-            };
-            return;
-        };
-        // Previous positions of same-colour siblings (paper 2.3).
-        let mut siblings: HVec<Point, MAX_MARKERS> = HVec::new();
-        if m.p.same_color_restriction {
-            for &j in groups[m.group].members.iter() {
-                if j != i {
-                    if let Some(p) = prev[j] {
-                        let _ = siblings.push(p);
-                    }
-                }
-            }
-        }
-
-        let mut sum: u64 = 0;
-        let mut low = 0usize;
-        for (pt, w) in m.particles.iter_mut().zip(m.weights.iter_mut()) {
-            if predict {
-                let [nx, ny, nvx, nvy] = noise4(rng, m.pos_mult, m.vel_mult);
-                pt.x += pt.vx + nx;
-                pt.y += pt.vy + ny;
-                pt.vx += nvx;
-                pt.vy += nvy;
-            }
-            // Pixels outside the group's colour region (the quantised table says so; beyond
-            // ~region_sigmas σ, where eq. (1) is under 4 % of its peak) weigh 0 without the
-            // HSV conversion.
-            let mut lk = match frame.ycbcr((pt.x + 128) >> 8, (pt.y + 128) >> 8) {
-                Some(px) if table.lookup(px[0], px[1], px[2]) & bit != 0 => {
-                    m.model.likelihood(px) as u32
-                }
-                _ => 0,
-            };
-            if lk != 0 && !siblings.is_empty() {
-                let d_own = own.dist2(pt.x, pt.y);
-                if siblings.iter().any(|s| s.dist2(pt.x, pt.y) < d_own) {
-                    lk = 0;
-                }
-            }
-            if lk < m.low_thr as u32 {
-                low += 1;
-            }
-            *w = lk;
-            sum += lk as u64;
-        }
-
-        let n = m.particles.len();
-        if sum == 0 || low >= m.lost_at {
-            m.state = MarkerState::Lost;
-            m.last_known = Some((own, prev_at[i]));
-            views[i] = MarkerView {
-                state: MarkerState::Lost,
-                recoveries: views[i].recoveries,
-                ..MarkerView::UNKNOWN
-            };
-            return;
-        }
-
-        let (mut sx, mut sy) = (0i64, 0i64);
-        for (pt, &w) in m.particles.iter().zip(m.weights.iter()) {
-            sx += pt.x as i64 * w as i64;
-            sy += pt.y as i64 * w as i64;
-        }
-        let centroid = Point {
-            x: div_round(sx, sum as i64) as i32,
-            y: div_round(sy, sum as i64) as i32,
-        };
-        let position = if m.p.refine {
-            refine(m, table, frame, centroid, &siblings).unwrap_or(centroid)
-        } else {
-            centroid
-        };
-        resample(m, sum, rng);
-        m.state = MarkerState::Tracked;
-        let (recovered, recoveries) = (views[i].recovered, views[i].recoveries);
-        views[i] = MarkerView {
-            state: MarkerState::Tracked,
-            position: Some(position),
-            particle_centroid: Some(centroid),
-            recovered,
-            recoveries,
-            likelihood: (sum / n as u64) as u16,
-        };
-    }
-}
-
-/// Rounded integer division for a positive divisor.
-#[inline]
-fn div_round(a: i64, b: i64) -> i64 {
-    if a >= 0 {
-        (a + b / 2) / b
-    } else {
-        (a - b / 2) / b
-    }
-}
-
-/// The likelihood-weighted centroid of the marker-coloured pixels around `c` (a window of
-/// 1.5 marker radii + 3 px), leaving out pixels nearer a same-colour sibling than `c`.
-/// Also updates the marker's radius from the region's area. `None` if too few pixels.
-fn refine<T: AsRef<[u8]>>(
-    m: &mut MarkerTrack,
-    table: &RegionTable,
-    frame: &YuyvFrame<T>,
-    c: Point,
-    siblings: &[Point],
-) -> Option<Point> {
-    let bit = 1u16 << m.group;
-    let r = ((m.radius_q8 * 3 / 2) >> 8).clamp(1, 40) + 3;
-    let (cx, cy) = ((c.x + 128) >> 8, (c.y + 128) >> 8);
-    let (mut sw, mut sx, mut sy, mut count) = (0u64, 0i64, 0i64, 0u32);
-    for y in (cy - r).max(0)..=(cy + r).min(frame.height() as i32 - 1) {
-        let row = frame.row(y as u32);
-        for x in (cx - r).max(0)..=(cx + r).min(frame.width() as i32 - 1) {
-            let (dx, dy) = (x - cx, y - cy);
-            if dx * dx + dy * dy > r * r {
-                continue;
-            }
-            let pair = (x as usize & !1) * 2;
-            let Some(p) = row.get(pair..pair + 4) else {
-                continue;
-            };
-            let px = [p[(x as usize & 1) * 2], p[1], p[3]];
-            // The quantised table rejects most background pixels for one load.
-            if table.lookup(px[0], px[1], px[2]) & bit == 0 {
-                continue;
-            }
-            let d2 = m.model.distance2(&crate::color::features(px));
-            if d2 >= m.region_d2 {
-                continue;
-            }
-            if !siblings.is_empty() {
-                let (qx, qy) = (x << 8, y << 8);
-                let d_own = c.dist2(qx, qy);
-                if siblings.iter().any(|s| s.dist2(qx, qy) < d_own) {
-                    continue;
-                }
-            }
-            let w = m.model.likelihood_of_d2(d2) as u64;
-            sw += w;
-            sx += w as i64 * x as i64;
-            sy += w as i64 * y as i64;
-            count += 1;
-        }
-    }
-    if count < m.p.min_region_px.div_ceil(2) || sw == 0 {
-        return None;
-    }
-    m.radius_q8 = radius_of_area(count).max(256);
-    Some(Point {
-        x: div_round(sx * 256, sw as i64) as i32,
-        y: div_round(sy * 256, sw as i64) as i32,
-    })
-}
-
-/// Systematic resampling: `n` evenly spaced pointers into the cumulative weights, one
-/// random offset. Heavy particles are copied many times, light ones dropped.
-fn resample(m: &mut MarkerTrack, sum: u64, rng: &mut Pcg32) {
-    let n = m.particles.len();
-    let step = (sum << 16) / n as u64;
-    let mut t = (rng.next_u32() as u64 * step) >> 32;
-    let mut j = 0usize;
-    let mut upper = (m.weights[0] as u64) << 16;
-    for k in 0..n {
-        while upper <= t && j + 1 < n {
-            j += 1;
-            upper += (m.weights[j] as u64) << 16;
-        }
-        m.next[k] = m.particles[j];
-        t += step;
-    }
-    std::mem::swap(&mut m.particles, &mut m.next);
 }
 
 #[cfg(test)]
@@ -944,8 +527,8 @@ mod tests {
     use super::*;
     use crate::color::rgb_to_ycbcr;
 
-    fn marker(name: &str, color: [u8; 3]) -> MarkerConfig {
-        MarkerConfig {
+    fn marker(name: &str, color: [u8; 3]) -> MarkerSpec {
+        MarkerSpec {
             name: name.into(),
             color,
             params: MarkerParams::default(),
@@ -1140,36 +723,5 @@ mod tests {
         println!("set_color: {ms_each:.2} ms each (4 groups: a region-table rebuild)");
         assert_eq!(t.group_count(), 4);
         assert!(ms_each < 500.0, "{ms_each} ms");
-    }
-
-    #[test]
-    fn noise_has_the_asked_spread() {
-        let mut rng = Pcg32::new(1, 1);
-        let mult = noise_mult(2.0);
-        let n = 20000;
-        let xs: Vec<f64> = (0..n / 4)
-            .flat_map(|_| noise4(&mut rng, mult, mult))
-            .map(|x| x as f64 / 256.0)
-            .collect();
-        let mean = xs.iter().sum::<f64>() / n as f64;
-        let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
-        assert!(mean.abs() < 0.05, "{mean}");
-        assert!((sd - 2.0).abs() < 0.05, "{sd}");
-    }
-
-    #[test]
-    fn normal_table_is_a_standard_normal() {
-        // Symmetric, unit variance, median 0, quartiles at ±0.674.
-        for i in 0..128 {
-            assert_eq!(NORMAL[i], -NORMAL[255 - i]);
-        }
-        let var: f64 = NORMAL
-            .iter()
-            .map(|&v| (v as f64 / 65536.0).powi(2))
-            .sum::<f64>()
-            / 256.0;
-        assert!((var - 1.0).abs() < 1e-4, "{var}");
-        let q = NORMAL[191] as f64 / 65536.0; // quantile at 191.5/256 = 0.748
-        assert!((q - 0.668).abs() < 0.01, "{q}");
     }
 }

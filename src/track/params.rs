@@ -1,12 +1,12 @@
 //! Every tracker parameter, its default and its meaning, in one place.
 //!
 //! A run takes these defaults, then the config's `[tracker]` table, then each marker's own
-//! `[marker.tracker]` table. Distances in pixels are converted to the tracker's Q8 fixed
+//! `[marker.tracker]` table (the app's config module builds its override tables from the
+//! same list, [`marker_params!`], so a parameter is declared once and the tracker needs no
+//! serde). Distances in pixels are converted to the tracker's Q8 fixed
 //! point (1/256 px) once, when the tracker is built.
 
-use serde::Deserialize;
-
-macro_rules! params {
+macro_rules! define_params {
     ($( $(#[doc = $doc:literal])* $name:ident : $ty:ty = $default:expr, check $check:expr ;)*) => {
         /// Parameters of one marker's tracker. See each field for its default.
         #[derive(Clone, Copy, Debug, PartialEq)]
@@ -17,21 +17,6 @@ macro_rules! params {
         impl Default for MarkerParams {
             fn default() -> Self {
                 MarkerParams { $( $name: $default, )* }
-            }
-        }
-
-        /// The same fields, each optional: a `[tracker]` or `[marker.tracker]` table.
-        #[derive(Clone, Copy, Debug, Default, Deserialize)]
-        #[serde(deny_unknown_fields)]
-        pub struct ParamOverrides {
-            $( pub $name: Option<$ty>, )*
-        }
-
-        impl ParamOverrides {
-            /// Writes the fields that are set over `p`.
-            pub fn apply(&self, p: &mut MarkerParams) -> Result<(), String> {
-                $( if let Some(v) = self.$name { p.$name = v; } )*
-                Ok(())
             }
         }
 
@@ -97,45 +82,57 @@ impl MarkerParams {
 /// Most particles one marker may have in one camera.
 pub const MAX_PARTICLES: u32 = 4096;
 
-params! {
-    /// Particles per marker per camera. Default 128.
-    ///
-    /// Measured on the rendered scenes (tests/tracking.rs): the refined position's error is
-    /// the same from 64 to 256 particles (0.153 px median on the clean T-pose) and the
-    /// swing, cross and occlusion cases hold at all three; the particles' own centroid is
-    /// 0.51 px at 256, 0.71 at 128, 1.0 at 64. 128 halves the cost of 256.
-    particles: u32 = 128, check range_u(8, MAX_PARTICLES);
-    /// σ of the likelihood `exp(-d²/2σ²)`, in colour-distance units (see `color`). Default 24.
-    sigma: u32 = 24, check range_u(1, 1000);
-    /// Standard deviation of the position noise added at each prediction, px. Default 3.0.
-    position_noise_px: f64 = 3.0, check range_f(0.0, 100.0);
-    /// Standard deviation of the velocity noise added at each prediction, px/frame. Default 3.0.
-    ///
-    /// Measured on the rendered `arms` scene (hands up to ~20 px/frame): 1.0 loses the hands
-    /// 139 times in 140 frames (each one a recovery scan), 2.0 18 times, 3.0 never.
-    velocity_noise_px: f64 = 3.0, check range_f(0.0, 100.0);
-    /// A particle whose likelihood is below this fraction of the peak counts as "low". Default 0.05.
-    low_likelihood: f64 = 0.05, check range_f(0.0, 1.0);
-    /// The marker is lost when this fraction of its particles are low. Default 0.9.
-    lost_fraction: f64 = 0.9, check range_f(0.0, 1.0);
-    /// Recovery (paper 2.2): re-find a lost marker's colour region and respawn. Default true.
-    recovery: bool = true, check any;
-    /// Same-colour restriction (paper 2.3). Default true.
-    same_color_restriction: bool = true, check any;
-    /// Refine the particles' centroid with the colour centroid of nearby pixels. Default true.
-    refine: bool = true, check any;
-    /// A pixel belongs to the marker's colour region when its distance is below this many σ. Default 2.5.
-    region_sigmas: f64 = 2.5, check range_f(0.1, 20.0);
-    /// Smallest colour region (pixels) that initialisation or recovery accepts. Default 6.
-    min_region_px: u32 = 6, check range_u(1, 1_000_000);
-    /// Weight of the circular hue difference in d² (sixteenths). Default 48.
-    weight_hue: u32 = 48, check range_u(0, 256);
-    /// Weight of the HSV saturation difference in d² (sixteenths). Default 8.
-    weight_saturation: u32 = 8, check range_u(0, 256);
-    /// Weight of the HSV value difference in d² (sixteenths). Default 1.
-    weight_value: u32 = 1, check range_u(0, 256);
-    /// Weight of the YCrCb chroma (Cb, Cr) difference in d² (sixteenths). Default 4.
-    weight_chroma: u32 = 4, check range_u(0, 256);
-    /// Weight of the YCrCb luma difference in d² (sixteenths). Default 0.
-    weight_luma: u32 = 0, check range_u(0, 256);
+/// Calls `$callback! { ... }` with every parameter as
+/// `/// docs  name: type = default, check validator;` (one list for the tracker's
+/// [`MarkerParams`] and the config's override tables).
+#[macro_export]
+#[doc(hidden)]
+macro_rules! marker_params {
+    ($callback:ident) => {
+        $callback! {
+        /// Particles per marker per camera. Default 128.
+        ///
+        /// Measured on the rendered scenes (tests/tracking.rs): the refined position's error is
+        /// the same from 64 to 256 particles (0.153 px median on the clean T-pose) and the
+        /// swing, cross and occlusion cases hold at all three; the particles' own centroid is
+        /// 0.51 px at 256, 0.71 at 128, 1.0 at 64. 128 halves the cost of 256.
+        particles: u32 = 128, check range_u(8, MAX_PARTICLES);
+        /// σ of the likelihood `exp(-d²/2σ²)`, in colour-distance units (see `color`). Default 24.
+        sigma: u32 = 24, check range_u(1, 1000);
+        /// Standard deviation of the position noise added at each prediction, px. Default 3.0.
+        position_noise_px: f64 = 3.0, check range_f(0.0, 100.0);
+        /// Standard deviation of the velocity noise added at each prediction, px/frame. Default 3.0.
+        ///
+        /// Measured on the rendered `arms` scene (hands up to ~20 px/frame): 1.0 loses the hands
+        /// 139 times in 140 frames (each one a recovery scan), 2.0 18 times, 3.0 never.
+        velocity_noise_px: f64 = 3.0, check range_f(0.0, 100.0);
+        /// A particle whose likelihood is below this fraction of the peak counts as "low". Default 0.05.
+        low_likelihood: f64 = 0.05, check range_f(0.0, 1.0);
+        /// The marker is lost when this fraction of its particles are low. Default 0.9.
+        lost_fraction: f64 = 0.9, check range_f(0.0, 1.0);
+        /// Recovery (paper 2.2): re-find a lost marker's colour region and respawn. Default true.
+        recovery: bool = true, check any;
+        /// Same-colour restriction (paper 2.3). Default true.
+        same_color_restriction: bool = true, check any;
+        /// Refine the particles' centroid with the colour centroid of nearby pixels. Default true.
+        refine: bool = true, check any;
+        /// A pixel belongs to the marker's colour region when its distance is below this many σ. Default 2.5.
+        region_sigmas: f64 = 2.5, check range_f(0.1, 20.0);
+        /// Smallest colour region (pixels) that initialisation or recovery accepts. Default 6.
+        min_region_px: u32 = 6, check range_u(1, 1_000_000);
+        /// Weight of the circular hue difference in d² (sixteenths). Default 48.
+        weight_hue: u32 = 48, check range_u(0, 256);
+        /// Weight of the HSV saturation difference in d² (sixteenths). Default 8.
+        weight_saturation: u32 = 8, check range_u(0, 256);
+        /// Weight of the HSV value difference in d² (sixteenths). Default 1.
+        weight_value: u32 = 1, check range_u(0, 256);
+        /// Weight of the YCrCb chroma (Cb, Cr) difference in d² (sixteenths). Default 4.
+        weight_chroma: u32 = 4, check range_u(0, 256);
+        /// Weight of the YCrCb luma difference in d² (sixteenths). Default 0.
+        weight_luma: u32 = 0, check range_u(0, 256);
+            }
+    };
 }
+pub use marker_params;
+
+marker_params!(define_params);

@@ -1,0 +1,216 @@
+//! Phase 1 of a camera's tracker: one particle-filter iteration per marker (predict,
+//! observe, the same-colour restriction, estimate, refine, resample).
+
+use heapless::Vec as HVec;
+use rand::RngCore;
+use rand_pcg::Pcg32;
+
+use super::noise::noise4;
+use super::{CameraTracker, MarkerState, MarkerTrack, MarkerView, Point, MAX_MARKERS};
+use crate::color::RegionTable;
+use crate::frame::YuyvFrame;
+
+impl CameraTracker {
+    /// One filter iteration for marker `i`; `predict` is false right after a spawn.
+    pub(super) fn track_one<T: AsRef<[u8]>>(
+        &mut self,
+        i: usize,
+        frame: &YuyvFrame<T>,
+        predict: bool,
+    ) {
+        let CameraTracker {
+            markers,
+            prev,
+            prev_at,
+            views,
+            rng,
+            groups,
+            table,
+            ..
+        } = self;
+        let m = &mut markers[i];
+        let bit = 1u16 << m.group;
+        let Some(own) = prev[i] else {
+            m.state = MarkerState::Lost;
+            views[i] = MarkerView {
+                state: MarkerState::Lost,
+                recoveries: views[i].recoveries,
+                ..MarkerView::UNKNOWN
+            };
+            return;
+        };
+        // Previous positions of same-colour siblings (paper 2.3).
+        let mut siblings: HVec<Point, MAX_MARKERS> = HVec::new();
+        if m.p.same_color_restriction {
+            for &j in groups[m.group].members.iter() {
+                if j != i {
+                    if let Some(p) = prev[j] {
+                        let _ = siblings.push(p);
+                    }
+                }
+            }
+        }
+
+        let mut sum: u64 = 0;
+        let mut low = 0usize;
+        for (pt, w) in m.particles.iter_mut().zip(m.weights.iter_mut()) {
+            if predict {
+                let [nx, ny, nvx, nvy] = noise4(rng, m.pos_mult, m.vel_mult);
+                pt.x += pt.vx + nx;
+                pt.y += pt.vy + ny;
+                pt.vx += nvx;
+                pt.vy += nvy;
+            }
+            // Pixels outside the group's colour region (the quantised table says so; beyond
+            // ~region_sigmas σ, where eq. (1) is under 4 % of its peak) weigh 0 without the
+            // HSV conversion.
+            let mut lk = match frame.ycbcr((pt.x + 128) >> 8, (pt.y + 128) >> 8) {
+                Some(px) if table.lookup(px[0], px[1], px[2]) & bit != 0 => {
+                    m.model.likelihood(px) as u32
+                }
+                _ => 0,
+            };
+            if lk != 0 && !siblings.is_empty() {
+                let d_own = own.dist2(pt.x, pt.y);
+                if siblings.iter().any(|s| s.dist2(pt.x, pt.y) < d_own) {
+                    lk = 0;
+                }
+            }
+            if lk < m.low_thr as u32 {
+                low += 1;
+            }
+            *w = lk;
+            sum += lk as u64;
+        }
+
+        let n = m.particles.len();
+        if sum == 0 || low >= m.lost_at {
+            m.state = MarkerState::Lost;
+            m.last_known = Some((own, prev_at[i]));
+            views[i] = MarkerView {
+                state: MarkerState::Lost,
+                recoveries: views[i].recoveries,
+                ..MarkerView::UNKNOWN
+            };
+            return;
+        }
+
+        let (mut sx, mut sy) = (0i64, 0i64);
+        for (pt, &w) in m.particles.iter().zip(m.weights.iter()) {
+            sx += pt.x as i64 * w as i64;
+            sy += pt.y as i64 * w as i64;
+        }
+        let centroid = Point {
+            x: div_round(sx, sum as i64) as i32,
+            y: div_round(sy, sum as i64) as i32,
+        };
+        let position = if m.p.refine {
+            refine(m, table, frame, centroid, &siblings).unwrap_or(centroid)
+        } else {
+            centroid
+        };
+        resample(m, sum, rng);
+        m.state = MarkerState::Tracked;
+        let (recovered, recoveries) = (views[i].recovered, views[i].recoveries);
+        views[i] = MarkerView {
+            state: MarkerState::Tracked,
+            position: Some(position),
+            particle_centroid: Some(centroid),
+            recovered,
+            recoveries,
+            likelihood: (sum / n as u64) as u16,
+        };
+    }
+}
+
+/// Radius (Q8 px) of a disk of `area` pixels: `256·sqrt(area/π)`, π ≈ 355/113.
+pub(super) fn radius_of_area(area: u32) -> i32 {
+    ((area as u64 * 65536 * 113 / 355).isqrt()) as i32
+}
+
+/// Rounded integer division for a positive divisor.
+#[inline]
+fn div_round(a: i64, b: i64) -> i64 {
+    if a >= 0 {
+        (a + b / 2) / b
+    } else {
+        (a - b / 2) / b
+    }
+}
+
+/// The likelihood-weighted centroid of the marker-coloured pixels around `c` (a window of
+/// 1.5 marker radii + 3 px), leaving out pixels nearer a same-colour sibling than `c`.
+/// Also updates the marker's radius from the region's area. `None` if too few pixels.
+fn refine<T: AsRef<[u8]>>(
+    m: &mut MarkerTrack,
+    table: &RegionTable,
+    frame: &YuyvFrame<T>,
+    c: Point,
+    siblings: &[Point],
+) -> Option<Point> {
+    let bit = 1u16 << m.group;
+    let r = ((m.radius_q8 * 3 / 2) >> 8).clamp(1, 40) + 3;
+    let (cx, cy) = ((c.x + 128) >> 8, (c.y + 128) >> 8);
+    let (mut sw, mut sx, mut sy, mut count) = (0u64, 0i64, 0i64, 0u32);
+    for y in (cy - r).max(0)..=(cy + r).min(frame.height() as i32 - 1) {
+        let row = frame.row(y as u32);
+        for x in (cx - r).max(0)..=(cx + r).min(frame.width() as i32 - 1) {
+            let (dx, dy) = (x - cx, y - cy);
+            if dx * dx + dy * dy > r * r {
+                continue;
+            }
+            let pair = (x as usize & !1) * 2;
+            let Some(p) = row.get(pair..pair + 4) else {
+                continue;
+            };
+            let px = [p[(x as usize & 1) * 2], p[1], p[3]];
+            // The quantised table rejects most background pixels for one load.
+            if table.lookup(px[0], px[1], px[2]) & bit == 0 {
+                continue;
+            }
+            let d2 = m.model.distance2(&crate::color::features(px));
+            if d2 >= m.region_d2 {
+                continue;
+            }
+            if !siblings.is_empty() {
+                let (qx, qy) = (x << 8, y << 8);
+                let d_own = c.dist2(qx, qy);
+                if siblings.iter().any(|s| s.dist2(qx, qy) < d_own) {
+                    continue;
+                }
+            }
+            let w = m.model.likelihood_of_d2(d2) as u64;
+            sw += w;
+            sx += w as i64 * x as i64;
+            sy += w as i64 * y as i64;
+            count += 1;
+        }
+    }
+    if count < m.p.min_region_px.div_ceil(2) || sw == 0 {
+        return None;
+    }
+    m.radius_q8 = radius_of_area(count).max(256);
+    Some(Point {
+        x: div_round(sx * 256, sw as i64) as i32,
+        y: div_round(sy * 256, sw as i64) as i32,
+    })
+}
+
+/// Systematic resampling: `n` evenly spaced pointers into the cumulative weights, one
+/// random offset. Heavy particles are copied many times, light ones dropped.
+fn resample(m: &mut MarkerTrack, sum: u64, rng: &mut Pcg32) {
+    let n = m.particles.len();
+    let step = (sum << 16) / n as u64;
+    let mut t = (rng.next_u32() as u64 * step) >> 32;
+    let mut j = 0usize;
+    let mut upper = (m.weights[0] as u64) << 16;
+    for k in 0..n {
+        while upper <= t && j + 1 < n {
+            j += 1;
+            upper += (m.weights[j] as u64) << 16;
+        }
+        m.next[k] = m.particles[j];
+        t += step;
+    }
+    std::mem::swap(&mut m.particles, &mut m.next);
+}

@@ -1,0 +1,155 @@
+//! Phase 2 of a camera's tracker: the region scan, T-pose initialisation by image order,
+//! recovery of lost markers and the respawn of their particles.
+
+use heapless::Vec as HVec;
+
+use super::filter::radius_of_area;
+use super::noise::{noise4, noise_mult};
+use super::region::Blob;
+use super::{CameraTracker, MarkerState, Particle, Point, MAX_MARKERS, VELOCITY_MEMORY_FRAMES};
+use crate::frame::YuyvFrame;
+
+impl CameraTracker {
+    /// Whether phase 2 has anything to do this frame.
+    pub fn needs_search(&self) -> bool {
+        self.markers.iter().any(|m| {
+            m.state == MarkerState::Searching || (m.state == MarkerState::Lost && m.p.recovery)
+        })
+    }
+
+    /// Phase 2: scan for the colour groups with searching or lost members, initialise
+    /// and recover.
+    pub fn search_phase<T: AsRef<[u8]>>(&mut self, frame: &YuyvFrame<T>) {
+        if !self.needs_search() {
+            return;
+        }
+        let mut wanted = [false; MAX_MARKERS];
+        for m in &self.markers {
+            if m.state == MarkerState::Searching || (m.state == MarkerState::Lost && m.p.recovery) {
+                wanted[m.group] = true;
+            }
+        }
+        self.scan_groups(frame, &wanted);
+        for (g, &want) in wanted.iter().enumerate().take(self.groups.len()) {
+            if !want {
+                continue;
+            }
+            let all_searching = self.groups[g]
+                .members
+                .iter()
+                .all(|&i| self.markers[i].state == MarkerState::Searching);
+            if all_searching {
+                self.initialise(g, frame);
+            } else {
+                for k in 0..self.groups[g].members.len() {
+                    let i = self.groups[g].members[k];
+                    let m = &self.markers[i];
+                    if m.state == MarkerState::Lost && m.p.recovery {
+                        self.recover(i, frame);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Scans the whole frame for every group (used by benchmarks).
+    pub fn scan_all<T: AsRef<[u8]>>(&mut self, frame: &YuyvFrame<T>) -> usize {
+        let wanted = [true; MAX_MARKERS];
+        self.scan_groups(frame, &wanted);
+        self.blobs.iter().map(|b| b.len()).sum()
+    }
+
+    fn scan_groups<T: AsRef<[u8]>>(&mut self, frame: &YuyvFrame<T>, wanted: &[bool]) {
+        let bits = wanted
+            .iter()
+            .take(self.groups.len())
+            .enumerate()
+            .fold(0u16, |b, (g, &w)| if w { b | 1 << g } else { b });
+        self.scanner
+            .scan(frame, &self.table, bits, &self.min_area, &mut self.blobs);
+    }
+
+    /// T-pose initialisation of group `g`: its `k` members take the `k` largest
+    /// marker-like regions, assigned left to right in the image.
+    fn initialise<T: AsRef<[u8]>>(&mut self, g: usize, frame: &YuyvFrame<T>) {
+        let k = self.groups[g].members.len();
+        let mut chosen: HVec<Blob, MAX_MARKERS> = HVec::new();
+        for b in self.blobs[g].iter().filter(|b| b.is_marker_like()).take(k) {
+            let _ = chosen.push(*b);
+        }
+        if chosen.len() < k {
+            return;
+        }
+        chosen.sort_unstable_by_key(|b| (b.cx, b.cy));
+        for (j, blob) in chosen.iter().enumerate() {
+            let i = self.groups[g].members[j];
+            self.spawn(i, blob, None);
+            self.track_one(i, frame, false);
+        }
+    }
+
+    /// Recovery of lost marker `i`: the free marker-like region nearest its last position.
+    fn recover<T: AsRef<[u8]>>(&mut self, i: usize, frame: &YuyvFrame<T>) {
+        let g = self.markers[i].group;
+        let last = self.markers[i].last_known;
+        let mut best: Option<(i64, Blob)> = None;
+        'blob: for b in self.blobs[g].iter().filter(|b| b.is_marker_like()) {
+            for &j in self.groups[g].members.iter() {
+                if j == i {
+                    continue;
+                }
+                if let Some(p) = self.views[j].position {
+                    let margin = 2 + (self.markers[j].radius_q8 >> 8);
+                    if b.contains_q8(p.x, p.y, margin) {
+                        continue 'blob;
+                    }
+                }
+            }
+            let score = match last {
+                Some((p, _)) => p.dist2(b.cx, b.cy),
+                None => -(b.area as i64),
+            };
+            if best.is_none_or(|(s, _)| score < s) {
+                best = Some((score, *b));
+            }
+        }
+        if let Some((_, blob)) = best {
+            self.views[i].recoveries += 1;
+            self.spawn(i, &blob, last);
+            self.track_one(i, frame, false);
+        }
+    }
+
+    /// Drops marker `i`'s particles and spawns new ones over `blob`.
+    fn spawn(&mut self, i: usize, blob: &Blob, last: Option<(Point, u64)>) {
+        let frame = self.frame();
+        let m = &mut self.markers[i];
+        m.radius_q8 = radius_of_area(blob.area).max(256);
+        let spread = noise_mult(m.radius_q8 as f64 / 256.0 / 2.0);
+        let (vx, vy, vspread) = match last {
+            Some((p, at)) if frame > at && frame - at <= VELOCITY_MEMORY_FRAMES => {
+                let gap = (frame - at) as i32;
+                ((blob.cx - p.x) / gap, (blob.cy - p.y) / gap, m.vel_mult)
+            }
+            _ => (0, 0, m.vel_mult),
+        };
+        for pt in m.particles.iter_mut() {
+            let [nx, ny, nvx, nvy] = noise4(&mut self.rng, spread, vspread);
+            *pt = Particle {
+                x: blob.cx + nx,
+                y: blob.cy + ny,
+                vx: vx + nvx,
+                vy: vy + nvy,
+            };
+        }
+        m.state = MarkerState::Tracked;
+        self.views[i].recovered = true;
+        // The restriction compares against this marker's own previous position: after a
+        // respawn that is the region it was found in.
+        self.prev[i] = Some(Point {
+            x: blob.cx,
+            y: blob.cy,
+        });
+        self.prev_at[i] = frame;
+    }
+}
