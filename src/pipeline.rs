@@ -1,11 +1,14 @@
-//! One stereo frame through every stage: track both views, triangulate, joint angles.
+//! One stereo frame through every stage: track both views, associate them (both views and
+//! the body decide what is reported), triangulate, joint angles.
 //!
-//! [`Pipeline`] owns a [`CameraTracker`] per camera and the calibration; its output,
-//! [`StereoFrame`], is allocated once and overwritten each frame. Frame `i` of the left
-//! source is paired with frame `i` of the right one.
+//! [`Pipeline`] owns a [`CameraTracker`] per camera, the [`Assoc`] stage and the
+//! calibration; its output, [`StereoFrame`], is allocated once and overwritten each frame.
+//! Frame `i` of the left source is paired with frame `i` of the right one. A view is in
+//! the output only when the association passed it ([`MarkerResult::status`] says why not).
 
-use glam::{DVec2, DVec3};
+use glam::DVec3;
 
+use crate::assoc::{Assoc, AssocParams, Status};
 use crate::config::Config;
 use crate::frame::{FrameMeta, YuyvFrame};
 use crate::link::native::quantize_deg;
@@ -14,7 +17,7 @@ use crate::pose::bones::BoneRotations;
 use crate::pose::smooth::OneEuro;
 use crate::pose::{JointAngles, ARM_MARKERS};
 use crate::stereo::StereoCalibration;
-use crate::track::{CameraTracker, MarkerView, NoSuchMarker};
+use crate::track::{CameraTracker, MarkerState, MarkerView, NoSuchMarker};
 
 /// Seed used when the user gives none.
 pub const DEFAULT_SEED: u64 = 0x6d61_726b_6572;
@@ -22,13 +25,16 @@ pub const DEFAULT_SEED: u64 = 0x6d61_726b_6572;
 /// One marker in one stereo frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MarkerResult {
+    /// What the left camera's tracker reports, with the position removed unless the
+    /// association passed this view.
     pub left: MarkerView,
     pub right: MarkerView,
-    /// World position, metres; `None` unless tracked in both views and the triangulation
-    /// passed its checks.
+    /// World position, metres; `None` unless both views passed.
     pub world: Option<DVec3>,
     /// The larger of the two views' reprojection errors, px.
     pub reprojection_px: Option<f64>,
+    /// Tracked, one view, lost, or rejected and why.
+    pub status: Status,
 }
 
 /// The result of one stereo frame.
@@ -63,8 +69,8 @@ impl StereoFrame {
 pub struct Pipeline {
     left: CameraTracker,
     right: CameraTracker,
+    assoc: Assoc,
     calibration: StereoCalibration,
-    max_reprojection_px: f64,
     /// Config index of each arm-model marker, in `ARM_MARKERS` order.
     arm: [Option<usize>; 6],
     smoothing: Option<OneEuro>,
@@ -77,6 +83,13 @@ impl Pipeline {
         let markers = &config.markers;
         let arm = ARM_MARKERS.map(|name| markers.iter().position(|m| m.name == name));
         let specs = crate::config::marker_specs(markers);
+        let assoc = Assoc::new(
+            &specs,
+            AssocParams {
+                max_reprojection_px: config.stereo.max_reprojection_px,
+                ..AssocParams::default()
+            },
+        );
         let left = CameraTracker::new(&specs, config.left.width, config.left.height, seed, 0);
         let right = left.sibling(&specs, config.right.width, config.right.height, seed, 1);
         let unknown = MarkerResult {
@@ -84,12 +97,13 @@ impl Pipeline {
             right: MarkerView::UNKNOWN,
             world: None,
             reprojection_px: None,
+            status: Status::Searching,
         };
         Pipeline {
             left,
             right,
+            assoc,
             calibration,
-            max_reprojection_px: config.stereo.max_reprojection_px,
             arm,
             smoothing: config
                 .smoothing
@@ -105,7 +119,7 @@ impl Pipeline {
         }
     }
 
-    /// Tracks, triangulates and computes angles for one stereo pair.
+    /// Tracks, associates, triangulates and computes angles for one stereo pair.
     pub fn step<T: AsRef<[u8]>>(
         &mut self,
         meta: FrameMeta,
@@ -113,7 +127,7 @@ impl Pipeline {
         right: &YuyvFrame<T>,
     ) -> &StereoFrame {
         self.track(left, right);
-        self.search(left, right);
+        self.associate(left, right);
         self.triangulate(meta);
         &self.out
     }
@@ -129,47 +143,65 @@ impl Pipeline {
     ) -> &StereoFrame {
         for (tracker, frame) in [(&mut self.left, left), (&mut self.right, right)] {
             match frame {
-                Some(f) => {
-                    tracker.step(f);
-                }
+                Some(f) => tracker.track_phase(f),
                 None => tracker.no_frame(),
             }
         }
+        self.assoc.step(
+            &mut self.left,
+            &mut self.right,
+            left,
+            right,
+            &self.calibration,
+        );
         self.triangulate(meta)
     }
 
-    /// Phase 1 of both trackers (benchmarks time the phases apart).
+    /// The particle step of both trackers (benchmarks time the phases apart).
     pub fn track<T: AsRef<[u8]>>(&mut self, left: &YuyvFrame<T>, right: &YuyvFrame<T>) {
         self.left.track_phase(left);
         self.right.track_phase(right);
     }
 
-    /// Phase 2 of both trackers: initialisation and recovery scans.
-    pub fn search<T: AsRef<[u8]>>(&mut self, left: &YuyvFrame<T>, right: &YuyvFrame<T>) {
-        self.left.search_phase(left);
-        self.right.search_phase(right);
+    /// The association stage: the start, validation and recovery ([`Assoc::step`]).
+    pub fn associate<T: AsRef<[u8]>>(&mut self, left: &YuyvFrame<T>, right: &YuyvFrame<T>) {
+        self.assoc.step(
+            &mut self.left,
+            &mut self.right,
+            Some(left),
+            Some(right),
+            &self.calibration,
+        );
     }
 
-    /// Triangulation and joint angles from both trackers' current views.
+    /// The outputs from the association's verdicts: views, points, joint angles.
     pub fn triangulate(&mut self, meta: FrameMeta) -> &StereoFrame {
         self.out.meta = meta;
         let (lv, rv) = (self.left.views(), self.right.views());
-        for ((out, l), r) in self.out.markers.iter_mut().zip(lv).zip(rv) {
-            out.left = *l;
-            out.right = *r;
-            out.world = None;
-            out.reprojection_px = None;
-            if let (Some(pl), Some(pr)) = (l.position, r.position) {
-                let res = self.calibration.triangulate(
-                    DVec2::new(pl.u(), pl.v()),
-                    DVec2::new(pr.u(), pr.v()),
-                    self.max_reprojection_px,
-                );
-                if let Ok(t) = res {
-                    out.world = Some(t.point);
-                    out.reprojection_px = Some(t.reprojection_px);
+        let verdicts = self.assoc.verdicts();
+        for (i, out) in self.out.markers.iter_mut().enumerate() {
+            let v = verdicts[i];
+            let mask = |view: &MarkerView, pass: bool| {
+                if pass && view.position.is_some() {
+                    *view
+                } else {
+                    MarkerView {
+                        state: if v.status == Status::Searching {
+                            MarkerState::Searching
+                        } else {
+                            MarkerState::Lost
+                        },
+                        position: None,
+                        particle_centroid: None,
+                        ..*view
+                    }
                 }
-            }
+            };
+            out.left = mask(&lv[i], v.left);
+            out.right = mask(&rv[i], v.right);
+            out.world = v.world;
+            out.reprojection_px = v.reprojection_px;
+            out.status = v.status;
         }
         let positions = self
             .arm
@@ -212,6 +244,11 @@ impl Pipeline {
         self.left.set_color(i, rgb)?;
         let table = self.left.region_table().clone();
         self.right.set_color_sharing(i, rgb, table)
+    }
+
+    /// The association stage (its body model, scan counts).
+    pub fn assoc(&self) -> &Assoc {
+        &self.assoc
     }
 
     /// Mutable trackers (benchmarks run a whole-frame scan on them).

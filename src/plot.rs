@@ -11,7 +11,8 @@
 //! `v` down as in the image, each marker a line in its configured colour, solid for the
 //! first member of a same-colour group and dashed and darker for the others; breaks
 //! where the marker was not tracked), and under them the timeline: two rows per marker
-//! (L, R), coloured where tracked, grey where lost, pale where not yet found, with a black
+//! (L, R), coloured where tracked, grey where lost, red where the association rejected it
+//! (seen by the tracker, not reported), pale where not yet found, with a black
 //! tick at the start of each frame the marker was recovered in.
 
 use std::path::Path;
@@ -20,6 +21,7 @@ use std::sync::Once;
 use plotters::coord::ranged1d::SegmentValue;
 use plotters::prelude::*;
 
+use crate::assoc::Status;
 use crate::config::MarkerConfig;
 use crate::overlay::image::{rgb_len, write_png};
 use crate::pipeline::StereoFrame;
@@ -50,6 +52,9 @@ pub enum ViewState {
     Recovered,
     /// Lost.
     Lost,
+    /// Seen by the tracker but not reported: the association rejected it (the views
+    /// disagree, the body's lengths break, ...).
+    Rejected,
 }
 
 /// One marker in one view and frame.
@@ -61,9 +66,11 @@ pub struct ViewSample {
 }
 
 impl ViewSample {
-    pub fn of(view: &MarkerView) -> ViewSample {
+    /// A reported view (see [`crate::pipeline::MarkerResult`]) and its marker's status.
+    pub fn of(view: &MarkerView, status: Status) -> ViewSample {
         let state = match view.state {
             MarkerState::Searching => ViewState::Searching,
+            MarkerState::Lost if matches!(status, Status::Rejected(_)) => ViewState::Rejected,
             MarkerState::Lost => ViewState::Lost,
             MarkerState::Tracked if view.recovered => ViewState::Recovered,
             MarkerState::Tracked => ViewState::Tracked,
@@ -104,7 +111,10 @@ impl Recorder {
         };
         for i in 0..self.markers {
             self.samples.push(match out.markers.get(i) {
-                Some(m) => [ViewSample::of(&m.left), ViewSample::of(&m.right)],
+                Some(m) => [
+                    ViewSample::of(&m.left, m.status),
+                    ViewSample::of(&m.right, m.status),
+                ],
                 None => [unknown; 2],
             });
         }
@@ -303,7 +313,7 @@ pub fn render(
         };
         let mut chart = ChartBuilder::on(&bottom)
             .caption(
-                "tracked (marker colour) / lost (grey) / not yet found (pale) / recovered (black tick); L, R = camera",
+                "tracked (marker colour) / lost (grey) / rejected (red) / not yet found (pale) / recovered (tick); L, R = camera",
                 (FAMILY, 18),
             )
             .margin(MARGIN)
@@ -324,6 +334,7 @@ pub fn render(
             .draw()
             .map_err(err)?;
         let lost = RGBColor(150, 150, 150);
+        let rejected = RGBColor(225, 50, 35);
         let pale = RGBColor(232, 232, 232);
         for i in 0..n {
             let (color, _) = marker_style(markers, i);
@@ -344,6 +355,7 @@ pub fn render(
                     let c = match s {
                         ViewState::Searching => pale,
                         ViewState::Lost => lost,
+                        ViewState::Rejected => rejected,
                         ViewState::Tracked | ViewState::Recovered => color,
                     };
                     cell(f0, f1, c)
@@ -394,10 +406,8 @@ mod tests {
                 x: (u * 256.0) as i32,
                 y: 100 * 256,
             }),
-            particle_centroid: None,
             recovered,
-            recoveries: 0,
-            likelihood: 0,
+            ..MarkerView::UNKNOWN
         }
     }
 
@@ -409,6 +419,7 @@ mod tests {
                 right: v,
                 world: None,
                 reprojection_px: None,
+                status: crate::assoc::Status::Lost,
             }],
             angles: Default::default(),
             output: Default::default(),

@@ -15,13 +15,24 @@ fn err(p: Option<Point>, truth: DVec2) -> Option<f64> {
     p.map(|p| DVec2::new(p.u(), p.v()).distance(truth))
 }
 
+/// The first frame with every marker in 3D: tracking starts once the T-pose has been
+/// seen in both views for a few frames (3 by default), so frames before it report nothing.
+fn start(out: &[marker_mocap::pipeline::StereoFrame]) -> usize {
+    let s = out
+        .iter()
+        .position(|f| f.markers.iter().all(|m| m.world.is_some()))
+        .expect("tracking never started");
+    assert!(s <= 2, "started only at frame {s}");
+    s
+}
+
 #[test]
 fn steady_tracking_is_subpixel_on_a_clean_scene() {
     let spec = scene::preset("tpose").unwrap();
     let rec = record("tpose", &spec);
     let out = rec.track(|_| {});
     let (mut refined, mut centroid) = (Vec::new(), Vec::new());
-    for (f, frame) in out.iter().enumerate() {
+    for (f, frame) in out.iter().enumerate().skip(start(&out)) {
         for (i, m) in frame.markers.iter().enumerate() {
             let t = rec.truth_of(f, i);
             for (view, truth) in [(&m.left, t.left), (&m.right, t.right)] {
@@ -328,7 +339,7 @@ fn a_marker_coloured_patch_on_the_wall_does_not_capture_a_marker() {
     let rec = record("decoy", &spec);
     let out = rec.track(|_| {});
     let mut worst: f64 = 0.0;
-    for (f, frame) in out.iter().enumerate() {
+    for (f, frame) in out.iter().enumerate().skip(start(&out)) {
         for (i, m) in frame.markers.iter().enumerate() {
             let t = rec.truth_of(f, i);
             for (p, truth) in [(m.left.position, t.left), (m.right.position, t.right)] {

@@ -75,7 +75,9 @@ fn overlay_dumps_snapshots_and_plot_from_a_recording() {
         // They differ from the input only near the markers (crosses, particles, rings,
         // lost circles), at the labels to their right, along same-colour group lines, and
         // at the caption; and they do differ near every marker.
-        for f in 0..50 {
+        // Tracking starts at the third frame (the T-pose confirmed); before that the views
+        // say "waiting for the T-pose" under the caption.
+        for f in 2..50 {
             let (a, b) = (&input[f * fl..(f + 1) * fl], &overlay[f * fl..(f + 1) * fl]);
             let fa = YuyvFrame::new_checked(a, w, h).unwrap();
             let fb = YuyvFrame::new_checked(b, w, h).unwrap();

@@ -11,7 +11,12 @@
 //!   paper 2.3 keeps each member's particles on its own side of the other);
 //! - a **recovered** marker (found again this frame) with a white ring;
 //! - a **lost** marker as a dashed grey circle at its last known position, labelled
-//!   `name lost` in grey under it.
+//!   `name lost` in grey under it;
+//! - with the pipeline's verdicts ([`Overlay::annotate_verdicts`]), a marker the
+//!   association **rejected** (its views disagree, it breaks the body's segment lengths,
+//!   it jumped, it sits in a large region of its colour, or a same-colour marker hides it)
+//!   as a dashed red circle where its tracker had it, labelled `name body` (the reason),
+//!   and, before tracking starts, `waiting for the T-pose` under the caption.
 //!
 //! Drawing goes through embedded-graphics onto any `DrawTarget<Color = Rgb888>`; for YUYV
 //! frames that is [`YuyvCanvas`] (it writes each pixel's Y and its pair's chroma; see its
@@ -41,14 +46,18 @@ use embedded_graphics::text::{Baseline, Text};
 
 pub use canvas::YuyvCanvas;
 
+use crate::assoc::Status;
 use crate::config::MarkerConfig;
 use crate::frame::{FrameError, YuyvFrame};
-use crate::track::{self, CameraTracker, MarkerState};
+use crate::pipeline::MarkerResult;
+use crate::track::{self, CameraTracker, MarkerState, MarkerView};
 
 /// Particle dots.
 pub const PARTICLE_COLOR: Rgb888 = Rgb888::new(255, 230, 0);
 /// Lost markers' circles and labels.
 pub const LOST_COLOR: Rgb888 = Rgb888::new(200, 200, 200);
+/// Rejected markers' circles and labels.
+pub const REJECTED_COLOR: Rgb888 = Rgb888::new(255, 60, 40);
 /// A centroid cross's arms run from this far from the centre (leaving the particles
 /// under the centre visible)...
 pub const CROSS_GAP_PX: i32 = 3;
@@ -131,6 +140,32 @@ impl Overlay {
         Ok(())
     }
 
+    /// As [`Overlay::annotate`], drawing what the pipeline reports for this view
+    /// (`results` of one stereo frame, `right` for the right camera's view): a marker is
+    /// shown tracked only where its view passed the association; rejected markers are
+    /// drawn as such, with the reason.
+    pub fn annotate_verdicts<T: AsRef<[u8]>>(
+        &self,
+        tracker: &CameraTracker,
+        results: &[MarkerResult],
+        right: bool,
+        frame: &YuyvFrame<T>,
+        out: &mut [u8],
+        caption: Option<&str>,
+    ) -> Result<(), FrameError> {
+        let src = frame.bytes();
+        if out.len() != src.len() {
+            return Err(FrameError::BadLength {
+                expected: src.len(),
+                actual: out.len(),
+            });
+        }
+        out.copy_from_slice(src);
+        let mut canvas = YuyvCanvas::new_checked(out, frame.width(), frame.height())?;
+        let Ok(()) = self.draw_views(tracker, Some((results, right)), caption, &mut canvas);
+        Ok(())
+    }
+
     /// Draws `tracker`'s current view (its last `step`) onto `target`.
     pub fn draw<D: DrawTarget<Color = Rgb888>>(
         &self,
@@ -138,8 +173,33 @@ impl Overlay {
         caption: Option<&str>,
         target: &mut D,
     ) -> Result<(), D::Error> {
-        let views = tracker.views();
-        let n = self.markers.len().min(views.len());
+        self.draw_views(tracker, None, caption, target)
+    }
+
+    /// [`Overlay::draw`], with the pipeline's reported views and statuses when given.
+    fn draw_views<D: DrawTarget<Color = Rgb888>>(
+        &self,
+        tracker: &CameraTracker,
+        results: Option<(&[MarkerResult], bool)>,
+        caption: Option<&str>,
+        target: &mut D,
+    ) -> Result<(), D::Error> {
+        let own = tracker.views();
+        let reported = |i: usize| -> MarkerView {
+            match results.and_then(|(r, right)| r.get(i).map(|m| (m, right))) {
+                Some((m, true)) => m.right,
+                Some((m, false)) => m.left,
+                None => own[i],
+            }
+        };
+        let status = |i: usize| results.and_then(|(r, _)| r.get(i)).map(|m| m.status);
+        let n = self.markers.len().min(own.len());
+        let mut views: heapless::Vec<MarkerView, { crate::track::MAX_MARKERS }> =
+            heapless::Vec::new();
+        for i in 0..n.min(crate::track::MAX_MARKERS) {
+            let _ = views.push(reported(i));
+        }
+        let n = views.len();
 
         // Group lines first, so everything else is drawn over them.
         for i in 0..n {
@@ -180,13 +240,25 @@ impl Overlay {
             .text_color(LOST_COLOR)
             .background_color(Rgb888::BLACK)
             .build();
+        let rejected_text = MonoTextStyleBuilder::new()
+            .font(&FONT_6X10)
+            .text_color(REJECTED_COLOR)
+            .background_color(Rgb888::BLACK)
+            .build();
         for (i, view) in views.iter().enumerate().take(n) {
             if view.state != MarkerState::Lost {
                 continue;
             }
-            let Some(p) = tracker.last_known(i) else {
-                continue;
+            let (at, color, style, label) = match status(i) {
+                Some(Status::Rejected(reason)) => (
+                    own[i].position.or(tracker.last_known(i)),
+                    REJECTED_COLOR,
+                    rejected_text,
+                    reason.as_str(),
+                ),
+                _ => (tracker.last_known(i), LOST_COLOR, lost_text, "lost"),
             };
+            let Some(p) = at else { continue };
             let c = pixel(p);
             let step = 360.0 / LOST_DASHES as f32;
             for k in 0..LOST_DASHES {
@@ -196,14 +268,15 @@ impl Overlay {
                     (k as f32 * step).deg(),
                     (step / 2.0).deg(),
                 )
-                .into_styled(PrimitiveStyle::with_stroke(LOST_COLOR, 2))
+                .into_styled(PrimitiveStyle::with_stroke(color, 2))
                 .draw(target)?;
             }
             // Under the circle: the lost marker's neighbours along the limb are to its sides.
             let at = c + Point::new(-(LOST_RADIUS_PX as i32), LOST_RADIUS_PX as i32 + 2);
-            let next = Text::with_baseline(&self.markers[i].name, at, lost_text, Baseline::Top)
+            let next = Text::with_baseline(&self.markers[i].name, at, style, Baseline::Top)
                 .draw(target)?;
-            Text::with_baseline(" lost", next, lost_text, Baseline::Top).draw(target)?;
+            let next = Text::with_baseline(" ", next, style, Baseline::Top).draw(target)?;
+            Text::with_baseline(label, next, style, Baseline::Top).draw(target)?;
         }
 
         // Crosses, rings and labels of tracked markers.
@@ -234,13 +307,22 @@ impl Overlay {
             Text::with_baseline(&self.markers[i].name, at, label, Baseline::Top).draw(target)?;
         }
 
+        let style = MonoTextStyleBuilder::new()
+            .font(&FONT_6X10)
+            .text_color(Rgb888::WHITE)
+            .background_color(Rgb888::BLACK)
+            .build();
         if let Some(text) = caption {
-            let style = MonoTextStyleBuilder::new()
-                .font(&FONT_6X10)
-                .text_color(Rgb888::WHITE)
-                .background_color(Rgb888::BLACK)
-                .build();
             Text::with_baseline(text, Point::new(4, 4), style, Baseline::Top).draw(target)?;
+        }
+        if (0..n).any(|i| status(i) == Some(Status::Searching)) {
+            Text::with_baseline(
+                "waiting for the T-pose",
+                Point::new(4, 16),
+                style,
+                Baseline::Top,
+            )
+            .draw(target)?;
         }
         Ok(())
     }

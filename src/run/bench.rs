@@ -123,7 +123,7 @@ pub fn run(
             let t_track = us(t0);
             let searching = p.left().needs_search() || p.right().needs_search();
             let t1 = Instant::now();
-            p.search(l, r);
+            p.associate(l, r);
             let t_search = us(t1);
             let t2 = Instant::now();
             p.triangulate(FrameMeta {

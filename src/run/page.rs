@@ -296,7 +296,14 @@ impl PageTap {
                 let _ = write!(caption, "{side}  frame {}", counts.frame);
                 ok &= self
                     .overlay
-                    .annotate(trackers[k], frames[k], &mut slot.views[k], Some(&caption))
+                    .annotate_verdicts(
+                        trackers[k],
+                        &pipeline.output().markers,
+                        k == 1,
+                        frames[k],
+                        &mut slot.views[k],
+                        Some(&caption),
+                    )
                     .is_ok();
             }
             if ok {

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use crate::assoc::Status;
 use crate::config::{Config, SourceSpec};
 use crate::link::{OutputConfig, OutputStats, Outputs};
 use crate::pipeline::{Pipeline, StereoFrame};
@@ -71,7 +72,22 @@ pub struct MarkerSummary {
     pub recoveries: u64,
     /// Sum of the mean particle likelihood (0..1) over tracked views.
     likelihood_sum: f64,
+    /// Frames by the association's status (see [`crate::assoc::Status`]).
+    pub one_view: u64,
+    pub lost: u64,
+    pub searching: u64,
+    /// Frames rejected, by reason ([`REASONS`] order).
+    pub rejected: [u64; 5],
 }
+
+/// The association's reasons for rejecting a marker, in [`MarkerSummary::rejected`] order.
+pub const REASONS: [crate::assoc::Reason; 5] = [
+    crate::assoc::Reason::Stereo,
+    crate::assoc::Reason::Body,
+    crate::assoc::Reason::Motion,
+    crate::assoc::Reason::Region,
+    crate::assoc::Reason::Hidden,
+];
 
 impl MarkerSummary {
     /// Mean particle likelihood (0..1, relative to a perfect match) over tracked views.
@@ -103,6 +119,10 @@ pub struct TrackSummary {
     pub latency: Option<Latency>,
     /// Frames sent to at least one output.
     pub packets: u64,
+    /// The frame tracking started at (the T-pose was confirmed in both views), if it did.
+    pub started_at: Option<u64>,
+    /// This person's segment lengths, measured at the start.
+    pub body: Option<crate::body::BodyModel>,
 }
 /// Added latency over a run, microseconds.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -189,22 +209,62 @@ impl TrackSummary {
                 100.0 * n as f64 / self.frames as f64
             }
         };
+        match (self.started_at, &self.body) {
+            (Some(f), Some(b)) => writeln!(
+                out,
+                "tracking started at frame {f} (T-pose seen in both views); segment lengths: \
+                 shoulders {:.3} m, upper arms {:.3} / {:.3} m, forearms {:.3} / {:.3} m (l / r)",
+                b.lengths[0], b.lengths[1], b.lengths[3], b.lengths[2], b.lengths[4]
+            )?,
+            (Some(f), None) => writeln!(out, "tracking started at frame {f}")?,
+            (None, _) => writeln!(
+                out,
+                "tracking never started: no T-pose was found in both views (is the person \
+                 in view of both cameras with arms spread, and are the colours right?)"
+            )?,
+        }
         writeln!(
             out,
-            "{:<12} {:>7} {:>7} {:>7} {:>10} {:>10}",
-            "marker", "left%", "right%", "3d%", "recoveries", "likelihood"
+            "{:<12} {:>7} {:>7} {:>7} {:>9} {:>7} {:>10} {:>10} {:>10}",
+            "marker",
+            "left%",
+            "right%",
+            "3d%",
+            "one-view%",
+            "lost%",
+            "rejected%",
+            "recoveries",
+            "likelihood"
         )?;
         for m in &self.markers {
             writeln!(
                 out,
-                "{:<12} {:>7.1} {:>7.1} {:>7.1} {:>10} {:>10.3}",
+                "{:<12} {:>7.1} {:>7.1} {:>7.1} {:>9.1} {:>7.1} {:>10.1} {:>10} {:>10.3}",
                 m.name,
                 pct(m.tracked_left),
                 pct(m.tracked_right),
                 pct(m.tracked_3d),
+                pct(m.one_view),
+                pct(m.lost),
+                pct(m.rejected.iter().sum()),
                 m.recoveries,
                 m.mean_likelihood()
             )?;
+        }
+        let mut reasons = [0u64; 5];
+        for m in &self.markers {
+            for (r, n) in reasons.iter_mut().zip(m.rejected) {
+                *r += n;
+            }
+        }
+        if reasons.iter().any(|&n| n > 0) {
+            write!(out, "rejected marker-frames by reason:")?;
+            for (r, n) in REASONS.iter().zip(reasons) {
+                if n > 0 {
+                    write!(out, " {} {n}", r.as_str())?;
+                }
+            }
+            writeln!(out)?;
         }
         for (spec, st) in &self.outputs {
             writeln!(
@@ -488,6 +548,10 @@ impl Run {
         if let Some(a) = self.angles.as_mut() {
             csv::write_angles(a, out)?;
         }
+        if self.summary.started_at.is_none() && self.pipeline.assoc().started() {
+            self.summary.started_at = Some(self.summary.frames);
+            self.summary.body = self.pipeline.assoc().body().copied();
+        }
         let frame = self.summary.frames;
         self.visuals
             .frame(frame, &self.pipeline, &left.frame, &right.frame)?;
@@ -696,6 +760,17 @@ fn tally(summary: &mut TrackSummary, out: &StereoFrame) {
         s.recoveries = (m.left.recoveries + m.right.recoveries) as u64;
         if m.world.is_some() {
             s.tracked_3d += 1;
+        }
+        match m.status {
+            Status::Tracked => {}
+            Status::OneView => s.one_view += 1,
+            Status::Lost => s.lost += 1,
+            Status::Searching => s.searching += 1,
+            Status::Rejected(r) => {
+                if let Some(k) = REASONS.iter().position(|&x| x == r) {
+                    s.rejected[k] += 1;
+                }
+            }
         }
     }
 }

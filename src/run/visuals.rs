@@ -174,7 +174,14 @@ impl Visuals {
                     let mut caption = heapless::String::<40>::new();
                     let _ = write!(caption, "{side}  frame {index}");
                     overlay
-                        .annotate(trackers[k], frames[k], &mut self.bufs[k], Some(&caption))
+                        .annotate_verdicts(
+                            trackers[k],
+                            &pipeline.output().markers,
+                            k == 1,
+                            frames[k],
+                            &mut self.bufs[k],
+                            Some(&caption),
+                        )
                         .map_err(|e| Error::Setup(format!("overlay of the {side} view: {e}")))?;
                     if let Some(d) = self.dumps.as_mut().map(|d| &mut d[k]) {
                         d.file

@@ -20,7 +20,7 @@ pub mod calibration;
 pub mod triangulate;
 
 pub use calibration::{CalibrationError, FieldProblem};
-pub use triangulate::{Triangulated, TriangulationError};
+pub use triangulate::{Triangulated, TriangulationError, Uncertainty};
 
 use glam::{DMat3, DVec2, DVec3};
 

@@ -146,6 +146,43 @@ impl StereoCalibration {
     }
 }
 
+/// One σ of a triangulated point's position for `sigma_px` of independent pixel noise
+/// in each view (see [`StereoCalibration::uncertainty`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Uncertainty {
+    /// Unit direction from the cameras' midpoint to the point.
+    pub view: DVec3,
+    /// Across the viewing direction, metres.
+    pub lateral: f64,
+    /// Along it, metres.
+    pub depth: f64,
+}
+
+impl StereoCalibration {
+    /// How uncertain a point triangulated at `point` is when each centroid has `sigma_px`
+    /// of noise: each view's angular error `σ / f` times its distance gives a lateral error
+    /// `σ_k`; across the viewing direction the two average, along it they are divided by
+    /// `2 sin(θ/2)` for rays meeting at angle `θ` (depth error grows as `z² σ / (f B)`).
+    /// For gating, not for a covariance-weighted fit: a first-order estimate.
+    pub fn uncertainty(&self, point: DVec3, sigma_px: f64) -> Uncertainty {
+        let (cl, cr) = (self.left.centre(), self.right.centre());
+        let (dl, dr) = (point - cl, point - cr);
+        let sl = dl.length() * sigma_px / self.left.fx;
+        let sr = dr.length() * sigma_px / self.right.fx;
+        let cos = (dl.dot(dr) / (dl.length() * dr.length()).max(1e-12)).clamp(-1.0, 1.0);
+        // sin(θ/2) from cos θ, kept away from 0 (parallel rays are rejected before this).
+        let half_sin = ((1.0 - cos) / 2.0).max(1e-8).sqrt();
+        let half_cos = ((1.0 + cos) / 2.0).max(1e-8).sqrt();
+        let pooled = (sl * sl + sr * sr).sqrt();
+        let mid = (cl + cr) / 2.0;
+        Uncertainty {
+            view: (point - mid).normalize_or(DVec3::Z),
+            lateral: pooled / 2.0 / half_cos,
+            depth: pooled / 2.0 / half_sin,
+        }
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -251,6 +288,52 @@ pub(crate) mod tests {
         assert!(worst < 0.07, "{worst} m");
         assert!(rms < 0.03, "{rms} m");
         assert!(rms > 1e-4, "noise should show: {rms} m");
+    }
+
+    #[test]
+    fn uncertainty_grows_with_depth_squared() {
+        let cal = rig([0.0; 5]);
+        // The rig is at z = 0 looking toward +z: points 1.25 m and 2.5 m in front.
+        let near = cal.uncertainty(DVec3::new(0.0, 1.3, 1.25), 1.0);
+        let far = cal.uncertainty(DVec3::new(0.0, 1.3, 2.5), 1.0);
+        assert!(
+            (far.lateral / near.lateral - 2.0).abs() < 0.05,
+            "{near:?} {far:?}"
+        );
+        assert!(
+            (far.depth / near.depth - 4.0).abs() < 0.2,
+            "{near:?} {far:?}"
+        );
+        // z² σ / (f B) at 2.5 m, f 600, B 0.3: 35 mm per pixel of disparity; 1 px of
+        // noise in each view is √2 px of disparity noise: 49 mm.
+        assert!((far.depth - 0.0491).abs() < 0.002, "{far:?}");
+        assert!(
+            (far.lateral - 2.5 / 600.0 / 2f64.sqrt()).abs() < 3e-4,
+            "{far:?}"
+        );
+        // Simulated: the spread of triangulated points under 1 px noise.
+        let p = DVec3::new(0.0, 1.3, 2.5);
+        let (l, r) = (cal.left.project(p).unwrap(), cal.right.project(p).unwrap());
+        let mut rng = rand_pcg::Pcg32::seed_from_u64(3);
+        let mut g = || {
+            // Box-Muller, unit normal
+            let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-12), rng.random());
+            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        };
+        let n = 4000;
+        let mut sum2 = 0.0;
+        for _ in 0..n {
+            let nl = DVec2::new(g(), g());
+            let nr = DVec2::new(g(), g());
+            let t = cal.triangulate(l + nl, r + nr, 100.0).unwrap();
+            sum2 += (t.point - p).dot(far.view).powi(2);
+        }
+        let measured = (sum2 / n as f64).sqrt();
+        assert!(
+            (measured / far.depth - 1.0).abs() < 0.15,
+            "simulated depth σ {measured} vs {}",
+            far.depth
+        );
     }
 
     #[test]

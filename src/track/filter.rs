@@ -104,11 +104,12 @@ impl CameraTracker {
             x: div_round(sx, sum as i64) as i32,
             y: div_round(sy, sum as i64) as i32,
         };
-        let position = if m.p.refine {
-            refine(m, table, frame, centroid, &siblings).unwrap_or(centroid)
+        let region = if m.p.refine {
+            refine(m, table, frame, centroid, &siblings)
         } else {
-            centroid
+            Region::default()
         };
+        let position = region.centre.unwrap_or(centroid);
         resample(m, sum, rng);
         m.state = MarkerState::Tracked;
         let (recovered, recoveries) = (views[i].recovered, views[i].recoveries);
@@ -119,6 +120,9 @@ impl CameraTracker {
             recovered,
             recoveries,
             likelihood: (sum / n as u64) as u16,
+            radius: m.radius_q8,
+            ring: region.ring,
+            low: (low * 255 / n) as u8,
         };
     }
 }
@@ -138,27 +142,72 @@ fn div_round(a: i64, b: i64) -> i64 {
     }
 }
 
-/// The likelihood-weighted centroid of the marker-coloured pixels around `c` (a window of
-/// 1.5 marker radii + 3 px), leaving out pixels nearer a same-colour sibling than `c`.
-/// Also updates the marker's radius from the region's area. `None` if too few pixels.
+/// Largest radius of the refinement window, px.
+const MAX_WINDOW: i32 = 43;
+
+/// `(core / edge)²` of the colour distance, in 256ths: pixels nearer the set colour than
+/// 0.6 of the region's edge distance count fully.
+const CORE_SHARE_SQ_256: u64 = 92;
+
+/// The marker's colour region around an estimate, as [`refine`] measures it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(super) struct Region {
+    /// Centre of the filled region, Q8; `None` if too few pixels have the colour.
+    pub centre: Option<Point>,
+    /// Pixels of the filled region.
+    pub area: u32,
+    /// Share (0..=255) of the ring between the disk's edge + 2 px and the window's edge
+    /// that has the colour: about 0 around a marker, 255 inside a large region of its
+    /// colour.
+    pub ring: u8,
+}
+
+/// The centre of the marker's colour region around `c`, in a window of 1.5 marker radii
+/// plus 3 px. Each pixel of the marker's colour (nearer `c` than any same-colour sibling)
+/// gets a membership from 1 (within 0.6 of the region's colour distance) down to 0 at its
+/// edge, so an edge pixel half covered by the ball counts about half; pixels inside a
+/// row's run (between its first and last pixel of membership ≥ ½) count 1 whatever their
+/// colour. The centre is the membership-weighted centroid.
+///
+/// Every pixel well inside the colour region weighs the same, so a ball lit from one side,
+/// darker on the other, is not pulled toward its lit side (a likelihood-weighted centroid
+/// is: the lit side matches the set colour better), and filling the rows closes the hole
+/// a specular highlight (too pale to be the colour) leaves inside the disk. The marker's
+/// radius is updated from the region's area. Cost: one table load per window pixel, an
+/// HSV conversion for those the table passes.
 fn refine<T: AsRef<[u8]>>(
     m: &mut MarkerTrack,
     table: &RegionTable,
     frame: &YuyvFrame<T>,
     c: Point,
     siblings: &[Point],
-) -> Option<Point> {
+) -> Region {
     let bit = 1u16 << m.group;
-    let r = ((m.radius_q8 * 3 / 2) >> 8).clamp(1, 40) + 3;
+    let disk = (m.radius_q8 >> 8).max(1);
+    let r = ((m.radius_q8 * 3 / 2) >> 8).clamp(1, MAX_WINDOW - 3) + 3;
+    let ring_in = (disk + 2).min(r);
     let (cx, cy) = ((c.x + 128) >> 8, (c.y + 128) >> 8);
-    let (mut sw, mut sx, mut sy, mut count) = (0u64, 0i64, 0i64, 0u32);
+    // Membership ramps from 1 (256) at CORE of the region's colour distance down to 0 at
+    // its edge, so a pixel half covered by the marker counts about half.
+    let core2 = ((m.region_d2 as u64 * CORE_SHARE_SQ_256) >> 8) as u32;
+    let ramp = (m.region_d2 - core2).max(1);
+    let (mut area, mut sw, mut sx, mut sy) = (0u32, 0u64, 0i64, 0i64);
+    let (mut ring_px, mut ring_hit) = (0u32, 0u32);
+    let mut weights = [0u16; 2 * MAX_WINDOW as usize + 1];
     for y in (cy - r).max(0)..=(cy + r).min(frame.height() as i32 - 1) {
         let row = frame.row(y as u32);
-        for x in (cx - r).max(0)..=(cx + r).min(frame.width() as i32 - 1) {
-            let (dx, dy) = (x - cx, y - cy);
-            if dx * dx + dy * dy > r * r {
-                continue;
-            }
+        let dy = y - cy;
+        // The window's chord on this row.
+        let half = ((r * r - dy * dy) as u32).isqrt() as i32;
+        let x0 = (cx - half).max(0);
+        let x1 = (cx + half).min(frame.width() as i32 - 1);
+        let (mut first, mut last) = (i32::MAX, i32::MIN);
+        for x in x0..=x1 {
+            let dx = x - cx;
+            let in_ring = dx * dx + dy * dy > ring_in * ring_in;
+            ring_px += u32::from(in_ring);
+            let slot = &mut weights[(x - x0) as usize];
+            *slot = 0;
             let pair = (x as usize & !1) * 2;
             let Some(p) = row.get(pair..pair + 4) else {
                 continue;
@@ -179,21 +228,48 @@ fn refine<T: AsRef<[u8]>>(
                     continue;
                 }
             }
-            let w = m.model.likelihood_of_d2(d2) as u64;
-            sw += w;
-            sx += w as i64 * x as i64;
-            sy += w as i64 * y as i64;
-            count += 1;
+            let w = if d2 <= core2 {
+                256
+            } else {
+                ((m.region_d2 - d2) as u64 * 256 / ramp as u64) as u16
+            };
+            *slot = w;
+            if w >= 128 {
+                ring_hit += u32::from(in_ring);
+                first = first.min(x);
+                last = last.max(x);
+            }
+        }
+        for x in x0..=x1 {
+            let mut w = weights[(x - x0) as usize] as u64;
+            if x > first && x < last {
+                w = 256; // inside the row's run: a highlight or noise hole, filled
+            }
+            if w != 0 {
+                sw += w;
+                sx += w as i64 * x as i64;
+                sy += w as i64 * y as i64;
+                area += u32::from(w >= 128);
+            }
         }
     }
-    if count < m.p.min_region_px.div_ceil(2) || sw == 0 {
-        return None;
+    let ring = (ring_hit * 255).checked_div(ring_px).unwrap_or(0) as u8;
+    if area < m.p.min_region_px.div_ceil(2) {
+        return Region {
+            centre: None,
+            area,
+            ring,
+        };
     }
-    m.radius_q8 = radius_of_area(count).max(256);
-    Some(Point {
-        x: div_round(sx * 256, sw as i64) as i32,
-        y: div_round(sy * 256, sw as i64) as i32,
-    })
+    m.radius_q8 = radius_of_area(area).max(256);
+    Region {
+        centre: Some(Point {
+            x: div_round(sx * 256, sw as i64) as i32,
+            y: div_round(sy * 256, sw as i64) as i32,
+        }),
+        area,
+        ring,
+    }
 }
 
 /// Systematic resampling: `n` evenly spaced pointers into the cumulative weights, one

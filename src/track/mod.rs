@@ -110,6 +110,14 @@ pub struct MarkerView {
     pub recoveries: u32,
     /// Mean particle likelihood, 0..=65535 (0 when not tracked).
     pub likelihood: u16,
+    /// Radius of the marker's colour region, Q8 px (its last measured value when not
+    /// tracked).
+    pub radius: i32,
+    /// How much of the ring around the marker's disk has its colour, 0..=255 (see
+    /// the tracker's local region measure): high when the marker sits in a large region of its colour.
+    pub ring: u8,
+    /// Share of particles below `low_likelihood`, 0..=255.
+    pub low: u8,
 }
 
 impl MarkerView {
@@ -121,6 +129,9 @@ impl MarkerView {
         recovered: false,
         recoveries: 0,
         likelihood: 0,
+        radius: 0,
+        ring: 0,
+        low: 255,
     };
 }
 

@@ -129,6 +129,21 @@ impl RegionScanner {
         min_area: &[u32],
         out: &mut [Blobs],
     ) {
+        self.scan_window(frame, table, wanted, min_area, out, None);
+    }
+
+    /// [`RegionScanner::scan`] within `window` (pixels `[x0, y0, x1, y1]`, inclusive,
+    /// clipped to the frame), or the whole frame for `None`. A region cut by the window's
+    /// edge is reported as the part inside. The cost is that of the window's cells.
+    pub fn scan_window<T: AsRef<[u8]>>(
+        &mut self,
+        frame: &YuyvFrame<T>,
+        table: &RegionTable,
+        wanted: u16,
+        min_area: &[u32],
+        out: &mut [Blobs],
+        window: Option<[i32; 4]>,
+    ) {
         for o in out.iter_mut() {
             o.clear();
         }
@@ -136,10 +151,28 @@ impl RegionScanner {
             return;
         }
         let step = self.step as usize;
-        for gy in 0..self.gh {
+        let cells = match window {
+            None => [0, 0, self.gw, self.gh],
+            Some([x0, y0, x1, y1]) => {
+                let s = step as i32;
+                let cx = |x: i32| (x.max(0) / s) as usize;
+                let c = [
+                    cx(x0).min(self.gw),
+                    cx(y0).min(self.gh),
+                    (cx(x1) + 1).min(self.gw),
+                    (cx(y1) + 1).min(self.gh),
+                ];
+                if c[0] >= c[2] || c[1] >= c[3] {
+                    return;
+                }
+                c
+            }
+        };
+        let [gx0, gy0, gx1, gy1] = cells;
+        for gy in gy0..gy1 {
             let row = frame.row((gy * step) as u32);
-            let cells = &mut self.mask[gy * self.gw..(gy + 1) * self.gw];
-            for (gx, m) in cells.iter_mut().enumerate() {
+            let mask = &mut self.mask[gy * self.gw + gx0..gy * self.gw + gx1];
+            for (gx, m) in (gx0..gx1).zip(mask.iter_mut()) {
                 let x = gx * step;
                 let pair = (x & !1) * 2;
                 *m = match row.get(pair..pair + 4) {
@@ -151,7 +184,7 @@ impl RegionScanner {
         for (g, blobs) in out.iter_mut().enumerate().take(MAX_GROUPS_PER_SCAN) {
             if wanted & (1 << g) != 0 {
                 let min = min_area.get(g).copied().unwrap_or(1);
-                self.components(1 << g, min, blobs);
+                self.components(1 << g, min, blobs, cells);
             }
         }
     }
@@ -172,17 +205,19 @@ impl RegionScanner {
         lo
     }
 
-    /// Two-pass 8-connected labelling of the cells whose mask has `bit`.
-    fn components(&mut self, bit: u16, min_area: u32, out: &mut Blobs) {
-        let (gw, gh) = (self.gw, self.gh);
+    /// Two-pass 8-connected labelling of the cells of `[gx0, gy0, gx1, gy1)` whose mask
+    /// has `bit`.
+    fn components(&mut self, bit: u16, min_area: u32, out: &mut Blobs, cells: [usize; 4]) {
+        let gw = self.gw;
+        let [gx0, gy0, gx1, gy1] = cells;
         let mut next: u32 = 1;
         self.marked.clear();
         self.parent.clear();
         self.parent.push(0);
         self.acc.clear();
         self.acc.push(Acc::default());
-        for gy in 0..gh {
-            for gx in 0..gw {
+        for gy in gy0..gy1 {
+            for gx in gx0..gx1 {
                 let i = gy * gw + gx;
                 if self.mask[i] & bit == 0 {
                     self.labels[i] = 0;
@@ -200,15 +235,15 @@ impl RegionScanner {
                         };
                     }
                 };
-                if gx > 0 {
+                if gx > gx0 {
                     neighbour(i - 1, &mut self.parent, &mut label);
                 }
-                if gy > 0 {
-                    if gx > 0 {
+                if gy > gy0 {
+                    if gx > gx0 {
                         neighbour(i - gw - 1, &mut self.parent, &mut label);
                     }
                     neighbour(i - gw, &mut self.parent, &mut label);
-                    if gx + 1 < gw {
+                    if gx + 1 < gx1 {
                         neighbour(i - gw + 1, &mut self.parent, &mut label);
                     }
                 }

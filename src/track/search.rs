@@ -6,6 +6,7 @@ use heapless::Vec as HVec;
 use super::filter::radius_of_area;
 use super::noise::{noise4, noise_mult};
 use super::region::Blob;
+use super::MarkerView;
 use super::{CameraTracker, MarkerState, Particle, Point, MAX_MARKERS, VELOCITY_MEMORY_FRAMES};
 use crate::frame::YuyvFrame;
 
@@ -151,5 +152,129 @@ impl CameraTracker {
             y: blob.cy,
         });
         self.prev_at[i] = frame;
+    }
+}
+
+/// Commands of the association stage (see `crate::assoc`), which sees both cameras and
+/// the body and decides what this camera's tracker cannot: where to start, which view is
+/// wrong, where a lost marker is.
+impl CameraTracker {
+    /// Scans `frame` for the colour groups whose bits are set in `wanted` (bit `g` = group
+    /// `g`), within the pixel rectangle `window` (`[x0, y0, x1, y1]`, inclusive) or the
+    /// whole frame. The regions are then in [`CameraTracker::blobs`].
+    pub fn scan<T: AsRef<[u8]>>(
+        &mut self,
+        frame: &YuyvFrame<T>,
+        wanted: u16,
+        window: Option<[i32; 4]>,
+    ) {
+        let mask = if self.groups.len() >= 16 {
+            u16::MAX
+        } else {
+            (1u16 << self.groups.len()) - 1
+        };
+        self.scanner.scan_window(
+            frame,
+            &self.table,
+            wanted & mask,
+            &self.min_area,
+            &mut self.blobs,
+            window,
+        );
+    }
+
+    /// Group `g`'s regions from the last scan, largest first (empty if it was not scanned).
+    pub fn blobs(&self, g: usize) -> &[Blob] {
+        self.blobs.get(g).map_or(&[], |b| b.as_slice())
+    }
+
+    /// Marker `i` is not where its particles are (another view or the body says so): it is
+    /// lost from now on, reported unknown this frame, and waits for a respawn.
+    pub fn drop_marker(&mut self, i: usize) {
+        let frame = self.frame();
+        let Some(m) = self.markers.get_mut(i) else {
+            return;
+        };
+        if m.state == MarkerState::Tracked {
+            if let Some(p) = self.views[i].position {
+                m.last_known = Some((p, frame));
+            }
+            m.state = MarkerState::Lost;
+        }
+        self.views[i] = MarkerView {
+            state: m.state,
+            recoveries: self.views[i].recoveries,
+            radius: self.views[i].radius,
+            ..MarkerView::UNKNOWN
+        };
+    }
+
+    /// Respawns marker `i`'s particles over `blob` (a region from the last scan) and runs
+    /// one filter iteration on `frame` without prediction, so this frame's view is the
+    /// marker at the region. `recovery` counts it as a recovery (not for the start).
+    pub fn respawn<T: AsRef<[u8]>>(
+        &mut self,
+        i: usize,
+        blob: &Blob,
+        frame: &YuyvFrame<T>,
+        recovery: bool,
+    ) {
+        if i >= self.markers.len() {
+            return;
+        }
+        let last = match self.markers[i].state {
+            MarkerState::Lost => self.markers[i].last_known,
+            _ => None,
+        };
+        if recovery {
+            self.views[i].recoveries += 1;
+        }
+        self.spawn(i, blob, last);
+        self.track_one(i, frame, false);
+    }
+
+    /// Exchanges the particles and states of same-colour markers `i` and `j`: this camera
+    /// followed each one's marker with the other's filter (the association found that the
+    /// swapped pairing is the one consistent with the other view and the body).
+    pub fn swap_markers(&mut self, i: usize, j: usize) {
+        let n = self.markers.len();
+        if i == j || i >= n || j >= n || self.markers[i].group != self.markers[j].group {
+            return;
+        }
+        let (a, b) = (i.min(j), i.max(j));
+        let (lo, hi) = self.markers.split_at_mut(b);
+        let (x, y) = (&mut lo[a], &mut hi[0]);
+        std::mem::swap(&mut x.particles, &mut y.particles);
+        std::mem::swap(&mut x.next, &mut y.next);
+        std::mem::swap(&mut x.weights, &mut y.weights);
+        std::mem::swap(&mut x.state, &mut y.state);
+        std::mem::swap(&mut x.radius_q8, &mut y.radius_q8);
+        std::mem::swap(&mut x.last_known, &mut y.last_known);
+        self.views.swap(a, b);
+        self.prev.swap(a, b);
+        self.prev_at.swap(a, b);
+        // Recovery counts belong to the marker, not to the filter that followed it.
+        let (ra, rb) = (self.views[a].recoveries, self.views[b].recoveries);
+        self.views[a].recoveries = rb;
+        self.views[b].recoveries = ra;
+    }
+
+    /// Whether marker `i`'s filter is running.
+    pub fn is_tracked(&self, i: usize) -> bool {
+        self.markers
+            .get(i)
+            .is_some_and(|m| m.state == MarkerState::Tracked)
+    }
+
+    /// Whether marker `i` has not been started yet.
+    pub fn is_searching(&self, i: usize) -> bool {
+        self.markers
+            .get(i)
+            .is_some_and(|m| m.state == MarkerState::Searching)
+    }
+
+    /// Number of markers.
+    pub fn marker_count(&self) -> usize {
+        self.markers.len()
     }
 }

@@ -1,0 +1,866 @@
+//! Association: both views and the body decide which region is which marker, and what is
+//! reported.
+//!
+//! The per-camera trackers ([`crate::track`]) follow colours; a filter sitting on a
+//! cushion of its colour is as confident as one on its marker. This stage sits between the
+//! trackers and the outputs ([`crate::pipeline`] calls it once per stereo frame, after both
+//! trackers' particle step) and uses what no single view has: the calibration (a marker's
+//! two centroids must triangulate consistently) and the person ([`crate::body`]: fixed
+//! segment lengths, measured at the start). It
+//!
+//! 1. **starts** the trackers only when the whole T-pose is seen in both views: candidate
+//!    regions of every colour in both views are paired into 3D candidates (reprojection,
+//!    depth, region size against the ball's image size at that depth), the T-pose search
+//!    ([`crate::body::tpose`]) picks the assignment of all markers at once, and it must be
+//!    found [`AssocParams::confirm_frames`] frames in a row; the segment lengths measured
+//!    then are this person's [`BodyModel`];
+//! 2. **validates** every frame: each marker's two views are triangulated; a marker whose
+//!    views disagree, or whose segments to its neighbours break the model, or that jumped
+//!    away from its own prediction, is not reported; the view at fault is found by
+//!    checking each view's ray alone against the neighbours and the prediction
+//!    ([`crate::body::best_on_ray`]), and dropped. Two same-colour markers whose views are
+//!    swapped in one camera are swapped back when the crossed pairing is the consistent
+//!    one. A view tracked alone is checked the same way;
+//! 3. **recovers** lost views by geometry: along the epipolar line of the other view when
+//!    it is tracked, else at stereo pairs of regions near the body's prediction, always
+//!    within the segment lengths of tracked neighbours, in a window around the prediction
+//!    when there is one.
+//!
+//! Its verdict per marker ([`Verdict`]: tracked, one view, lost, rejected and why) is
+//! what the pipeline reports: a view is output only when it passed. Unknown is honest; a
+//! confidently wrong position is the failure this stage exists to prevent.
+//!
+//! Cost: a few triangulations and a 64-subset search per frame while everything is
+//! tracked (microseconds); a recovery adds a windowed region scan and pairings of its
+//! regions; a T-pose search attempt scans both views whole. Storage is fixed-size and
+//! allocated with the stage; nothing allocates per frame.
+
+mod recover;
+mod start;
+#[cfg(test)]
+mod tests;
+
+use glam::{DVec2, DVec3};
+use heapless::Vec as HVec;
+
+use crate::body::{best_on_ray, BodyModel, Near, PointEstimate, Shell, ARM_MARKERS, SEGMENTS};
+use crate::frame::YuyvFrame;
+use crate::stereo::{Camera, StereoCalibration};
+use crate::track::{CameraTracker, MarkerSpec, Point, MAX_MARKERS};
+
+/// Parameters of the association stage.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AssocParams {
+    /// A marker whose two centroids reproject further apart than this (px) is not one
+    /// point (`[stereo] max_reprojection_px`).
+    pub max_reprojection_px: f64,
+    /// Marker ball radius, metres (`[body] ball_diameter / 2`). Only bounds the start's
+    /// size check loosely; each marker's own radius is measured at the start.
+    pub ball_radius_m: f64,
+    /// The T-pose must be found this many frames in a row before tracking starts.
+    pub confirm_frames: u32,
+    /// Centroid noise assumed for the stereo uncertainty of a point, px.
+    pub pixel_sigma: f64,
+}
+
+impl Default for AssocParams {
+    fn default() -> Self {
+        AssocParams {
+            max_reprojection_px: 4.0,
+            ball_radius_m: 0.0225,
+            confirm_frames: 3,
+            pixel_sigma: 0.7,
+        }
+    }
+}
+
+/// Why a marker seen by a tracker is not reported.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reason {
+    /// Its two views do not triangulate to one point.
+    Stereo,
+    /// Its segments to its neighbours break this person's lengths.
+    Body,
+    /// It jumped away from where its own motion puts it.
+    Motion,
+    /// Its view sits in a region of its colour much larger than a ball.
+    Region,
+    /// A nearer marker of the same colour hides it in a view.
+    Hidden,
+}
+
+impl Reason {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Reason::Stereo => "stereo",
+            Reason::Body => "body",
+            Reason::Motion => "motion",
+            Reason::Region => "region",
+            Reason::Hidden => "hidden",
+        }
+    }
+}
+
+/// What is known of a marker this frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    /// Not started: the T-pose has not been found yet.
+    Searching,
+    /// Both views agree with each other and the body: 2D in both, 3D.
+    Tracked,
+    /// Seen in one view only, and that view agrees with the body: 2D there, no 3D.
+    OneView,
+    /// Not seen.
+    Lost,
+    /// A tracker saw it but the views or the body say it is wrong: not reported.
+    Rejected(Reason),
+}
+
+impl Status {
+    /// `"tracked"`, `"one-view"`, `"lost"`, `"searching"` or `"rejected:<reason>"`.
+    pub fn label(self) -> &'static str {
+        match self {
+            Status::Searching => "searching",
+            Status::Tracked => "tracked",
+            Status::OneView => "one-view",
+            Status::Lost => "lost",
+            Status::Rejected(Reason::Stereo) => "rejected:stereo",
+            Status::Rejected(Reason::Body) => "rejected:body",
+            Status::Rejected(Reason::Motion) => "rejected:motion",
+            Status::Rejected(Reason::Region) => "rejected:region",
+            Status::Rejected(Reason::Hidden) => "rejected:hidden",
+        }
+    }
+}
+
+/// The stage's decision about one marker this frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Verdict {
+    pub status: Status,
+    /// Output this view's 2D position.
+    pub left: bool,
+    pub right: bool,
+    /// The triangulated point, when both views passed.
+    pub world: Option<DVec3>,
+    pub reprojection_px: Option<f64>,
+}
+
+impl Verdict {
+    pub const SEARCHING: Verdict = Verdict {
+        status: Status::Searching,
+        left: false,
+        right: false,
+        world: None,
+        reprojection_px: None,
+    };
+}
+
+/// Frames a marker's last 3D position predicts it (with its velocity) for the checks.
+const PREDICT_FRAMES: u64 = 20;
+/// A view seen alone with nothing to check it against is dropped after this many frames.
+const ALONE_FRAMES: u16 = 30;
+/// Views that disagree with nothing to say which is wrong are dropped after this many
+/// frames (neither is reported meanwhile).
+const UNDECIDED_FRAMES: u8 = 2;
+/// A view whose ring (see `track::MarkerView::ring`) is above this sits in a large region of
+/// its colour.
+const RING_MAX: u8 = 150;
+/// Nearest and farthest a marker may be from a camera, metres.
+const DEPTH_RANGE: (f64, f64) = (0.3, 12.0);
+
+/// What the stage remembers of a marker between frames.
+#[derive(Clone, Copy, Debug, Default)]
+struct Memory {
+    /// Last 3D position (triangulated, or estimated on one view's ray), metres.
+    world: Option<DVec3>,
+    /// Velocity, metres per frame.
+    vel: DVec3,
+    /// Frame `world` is from.
+    at: u64,
+    /// Ball radius measured at the start, metres.
+    radius_m: f64,
+    /// Frames in a row the views disagreed with nothing to say which is wrong.
+    undecided: u8,
+    /// Frames in a row a view was reported with nothing to check it against.
+    alone: [u16; 2],
+}
+
+/// A camera of the rig: 0 = left, 1 = right.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Side {
+    Left,
+    Right,
+}
+
+impl Side {
+    fn index(self) -> usize {
+        self as usize
+    }
+    fn other(self) -> Side {
+        match self {
+            Side::Left => Side::Right,
+            Side::Right => Side::Left,
+        }
+    }
+}
+
+/// Scratch for one frame: the checked state of each marker.
+#[derive(Clone, Copy, Debug, Default)]
+struct Work {
+    /// The view is tracked and not (yet) vetoed.
+    live: [bool; 2],
+    /// Both views triangulated consistently: the point and its uncertainty.
+    est: Option<PointEstimate>,
+    reprojection: Option<f64>,
+    /// The marker passed this frame's checks in 3D.
+    accepted: bool,
+    /// A view checked alone against the body (one-view markers).
+    one_view_ok: [bool; 2],
+    /// Why it was rejected, if it was.
+    reason: Option<Reason>,
+    /// Found this frame by a respawn.
+    respawned: bool,
+}
+
+/// The association stage for one rig.
+pub struct Assoc {
+    params: AssocParams,
+    n: usize,
+    /// Config index of each arm marker ([`ARM_MARKERS`] order).
+    arm: [Option<usize>; 6],
+    /// Arm role of each marker.
+    role: [Option<usize>; MAX_MARKERS],
+    /// Whether the marker may be recovered after a loss (its `recovery` parameter).
+    recovery: [bool; MAX_MARKERS],
+    /// `r_*` 0, others 1, `l_*` 2: same-colour markers without an arm role are assigned in
+    /// this order along the image at the start.
+    order: [u8; MAX_MARKERS],
+    started: bool,
+    body: Option<BodyModel>,
+    memory: [Memory; MAX_MARKERS],
+    work: [Work; MAX_MARKERS],
+    verdicts: [Verdict; MAX_MARKERS],
+    frame: u64,
+    start: start::StartState,
+    /// Whole-frame region scans so far (both views), for the summary.
+    pub scans: u64,
+}
+
+impl Assoc {
+    pub fn new(markers: &[MarkerSpec], params: AssocParams) -> Assoc {
+        let n = markers.len().min(MAX_MARKERS);
+        let mut arm = [None; 6];
+        let mut role = [None; MAX_MARKERS];
+        let mut order = [1u8; MAX_MARKERS];
+        let mut recovery = [true; MAX_MARKERS];
+        for (i, m) in markers.iter().take(n).enumerate() {
+            recovery[i] = m.params.recovery;
+            if let Some(r) = ARM_MARKERS.iter().position(|&a| a == m.name) {
+                arm[r] = Some(i);
+                role[i] = Some(r);
+            }
+            order[i] = if m.name.starts_with("r_") {
+                0
+            } else if m.name.starts_with("l_") {
+                2
+            } else {
+                1
+            };
+        }
+        Assoc {
+            params,
+            n,
+            arm,
+            role,
+            recovery,
+            order,
+            started: false,
+            body: None,
+            memory: [Memory::default(); MAX_MARKERS],
+            work: [Work::default(); MAX_MARKERS],
+            verdicts: [Verdict::SEARCHING; MAX_MARKERS],
+            frame: 0,
+            start: start::StartState::default(),
+            scans: 0,
+        }
+    }
+
+    /// This frame's verdicts, in config order.
+    pub fn verdicts(&self) -> &[Verdict] {
+        &self.verdicts[..self.n]
+    }
+
+    /// This person's segment lengths, once tracking has started.
+    pub fn body(&self) -> Option<&BodyModel> {
+        self.body.as_ref()
+    }
+
+    /// Whether the T-pose was found and the trackers started.
+    pub fn started(&self) -> bool {
+        self.started
+    }
+
+    /// One stereo frame, after both trackers' particle step (`track_phase`, or `no_frame`
+    /// for a missing camera: `lf`/`rf` `None`).
+    pub fn step<T: AsRef<[u8]>>(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        lf: Option<&YuyvFrame<T>>,
+        rf: Option<&YuyvFrame<T>>,
+        cal: &StereoCalibration,
+    ) {
+        self.frame += 1;
+        if !self.started {
+            if let (Some(lf), Some(rf)) = (lf, rf) {
+                self.try_start(left, right, lf, rf, cal);
+            }
+            if !self.started {
+                for v in &mut self.verdicts[..self.n] {
+                    *v = Verdict::SEARCHING;
+                }
+                return;
+            }
+        } else {
+            self.validate(left, right, cal);
+            self.recover(left, right, lf, rf, cal);
+        }
+        self.conclude(left, right, cal);
+    }
+
+    fn tracker<'a>(
+        side: Side,
+        left: &'a mut CameraTracker,
+        right: &'a mut CameraTracker,
+    ) -> &'a mut CameraTracker {
+        match side {
+            Side::Left => left,
+            Side::Right => right,
+        }
+    }
+
+    /// Phase 2: per-frame checks; drops the views at fault.
+    fn validate(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        let n = self.n;
+        for i in 0..n {
+            let w = &mut self.work[i];
+            *w = Work::default();
+            w.live = [left.is_tracked(i), right.is_tracked(i)];
+        }
+        // A view inside a large region of its colour (a poster, a rug) has no centre.
+        for i in 0..n {
+            for side in [Side::Left, Side::Right] {
+                let t = Self::tracker(side, left, right);
+                if self.work[i].live[side.index()] && t.views()[i].ring > RING_MAX {
+                    t.drop_marker(i);
+                    self.work[i].live[side.index()] = false;
+                    self.work[i].reason = Some(Reason::Region);
+                }
+            }
+        }
+        self.triangulate_live(left, right, cal);
+        self.unswap(left, right, cal);
+        self.check_motion();
+        self.check_body();
+        // Blame: a marker whose two views are not accepted together.
+        for i in 0..n {
+            let w = self.work[i];
+            if w.accepted || !(w.live[0] && w.live[1]) {
+                continue;
+            }
+            let checks = [Side::Left, Side::Right].map(|s| self.ray_check(i, s, left, right, cal));
+            let reason = w.reason.unwrap_or(Reason::Stereo);
+            self.work[i].reason = Some(reason);
+            match (checks[0], checks[1]) {
+                (Some((l_ok, l_cost)), Some((r_ok, r_cost))) => match (l_ok, r_ok) {
+                    (true, false) => self.veto(i, Side::Right, left, right),
+                    (false, true) => self.veto(i, Side::Left, left, right),
+                    (false, false) => {
+                        self.veto(i, Side::Left, left, right);
+                        self.veto(i, Side::Right, left, right);
+                    }
+                    (true, true) => {
+                        self.memory[i].undecided += 1;
+                        if self.memory[i].undecided > UNDECIDED_FRAMES {
+                            // The worse view by its ray's cost, unless they are alike.
+                            if l_cost > 2.0 * r_cost {
+                                self.veto(i, Side::Left, left, right);
+                            } else if r_cost > 2.0 * l_cost {
+                                self.veto(i, Side::Right, left, right);
+                            } else {
+                                self.veto(i, Side::Left, left, right);
+                                self.veto(i, Side::Right, left, right);
+                            }
+                        }
+                    }
+                },
+                _ => {
+                    self.memory[i].undecided += 1;
+                    if self.memory[i].undecided > UNDECIDED_FRAMES {
+                        self.veto(i, Side::Left, left, right);
+                        self.veto(i, Side::Right, left, right);
+                    }
+                }
+            }
+        }
+        // Views tracked alone: checked against the body and the prediction.
+        for i in 0..n {
+            let w = self.work[i];
+            if w.accepted || w.live[0] == w.live[1] {
+                continue;
+            }
+            let side = if w.live[0] { Side::Left } else { Side::Right };
+            match self.ray_check(i, side, left, right, cal) {
+                Some((true, _)) => {
+                    self.work[i].one_view_ok[side.index()] = true;
+                    self.memory[i].alone[side.index()] = 0;
+                }
+                Some((false, _)) => {
+                    self.work[i].reason.get_or_insert(Reason::Body);
+                    self.veto(i, side, left, right);
+                }
+                None => {
+                    let alone = &mut self.memory[i].alone[side.index()];
+                    *alone += 1;
+                    if *alone > ALONE_FRAMES {
+                        self.veto(i, side, left, right);
+                    } else {
+                        self.work[i].one_view_ok[side.index()] = true;
+                    }
+                }
+            }
+        }
+        self.check_hidden(left, right);
+    }
+
+    /// Drops marker `i`'s view in `side`.
+    fn veto(&mut self, i: usize, side: Side, left: &mut CameraTracker, right: &mut CameraTracker) {
+        Self::tracker(side, left, right).drop_marker(i);
+        self.work[i].live[side.index()] = false;
+        self.work[i].one_view_ok[side.index()] = false;
+        self.memory[i].undecided = 0;
+    }
+
+    /// Triangulates every marker with both views live.
+    fn triangulate_live(
+        &mut self,
+        left: &CameraTracker,
+        right: &CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        for i in 0..self.n {
+            let live = self.work[i].live;
+            let got = match (left.views()[i].position, right.views()[i].position) {
+                (Some(pl), Some(pr)) if live[0] && live[1] => self.triangulate(cal, pl, pr),
+                _ => None,
+            };
+            let w = &mut self.work[i];
+            w.est = got.map(|(est, _)| est);
+            w.reprojection = got.map(|(_, e)| e);
+        }
+    }
+
+    /// The point two centroids make, if they pass the reprojection and depth checks.
+    fn triangulate(
+        &self,
+        cal: &StereoCalibration,
+        l: Point,
+        r: Point,
+    ) -> Option<(PointEstimate, f64)> {
+        let t = cal
+            .triangulate(px(l), px(r), self.params.max_reprojection_px)
+            .ok()?;
+        in_depth_range(cal, t.point)?;
+        let u = cal.uncertainty(t.point, self.params.pixel_sigma);
+        Some((
+            PointEstimate {
+                x: t.point,
+                view: u.view,
+                sigma_lateral: u.lateral,
+                sigma_depth: u.depth,
+            },
+            t.reprojection_px,
+        ))
+    }
+
+    /// Where marker `i`'s own motion puts it this frame, and how far off it may be.
+    fn prediction(&self, i: usize) -> Option<Near> {
+        let m = &self.memory[i];
+        let p = m.world?;
+        let dt = self.frame.saturating_sub(m.at);
+        if dt == 0 || dt > PREDICT_FRAMES {
+            return None;
+        }
+        let dt = dt as f64;
+        // A reversal at full speed misses constant velocity by twice the step; a marker
+        // out of sight for a while may have gone anywhere within reach.
+        let speed = m.vel.length();
+        let tol = (0.08 + 2.2 * speed + 0.04 * (dt - 1.0)).min(0.8);
+        Some(Near {
+            point: p + m.vel * dt.min(3.0),
+            tol,
+        })
+    }
+
+    /// Markers whose 3D point jumped away from their prediction are not accepted.
+    fn check_motion(&mut self) {
+        for i in 0..self.n {
+            let Some(est) = self.work[i].est else {
+                continue;
+            };
+            if let Some(near) = self.prediction(i) {
+                if recover::constraint_cost(&est, &[], Some(near), 1.0).is_none() {
+                    self.work[i].est = None;
+                    self.work[i].reason = Some(Reason::Motion);
+                }
+            }
+        }
+    }
+
+    /// Accepts the largest set of triangulated markers whose segments all fit the body.
+    fn check_body(&mut self) {
+        // Markers outside the arm model are accepted on their own stereo check.
+        for i in 0..self.n {
+            if self.role[i].is_none() && self.work[i].est.is_some() {
+                self.work[i].accepted = true;
+            }
+        }
+        let Some(body) = self.body else {
+            for i in 0..self.n {
+                if self.work[i].est.is_some() {
+                    self.work[i].accepted = true;
+                }
+            }
+            return;
+        };
+        let est: [Option<PointEstimate>; 6] = self.arm.map(|i| i.and_then(|i| self.work[i].est));
+        let mut present = 0u8;
+        for (r, e) in est.iter().enumerate() {
+            if e.is_some() {
+                present |= 1 << r;
+            }
+        }
+        let mut best: Option<(u32, u32, f64, u8)> = None;
+        let mut subset = present;
+        loop {
+            if let Some((checked, cost)) = subset_fits(&body, &est, subset) {
+                let key = (subset.count_ones(), checked, cost, subset);
+                let better = match best {
+                    None => true,
+                    Some((n, c, e, _)) => {
+                        key.0 > n || (key.0 == n && (key.1 > c || (key.1 == c && key.2 < e)))
+                    }
+                };
+                if better {
+                    best = Some(key);
+                }
+            }
+            if subset == 0 {
+                break;
+            }
+            subset = (subset - 1) & present;
+        }
+        let keep = best.map_or(0, |b| b.3);
+        for r in 0..6 {
+            let Some(i) = self.arm[r] else { continue };
+            if present & (1 << r) == 0 {
+                continue;
+            }
+            if keep & (1 << r) != 0 {
+                self.work[i].accepted = true;
+            } else {
+                self.work[i].reason = Some(Reason::Body);
+            }
+        }
+    }
+
+    /// Checks marker `i`'s view in `side` alone: the best point on its ray for the segments
+    /// to accepted neighbours and its own prediction. `None` when there is nothing to check
+    /// against; else whether it fits, and the cost.
+    fn ray_check(
+        &self,
+        i: usize,
+        side: Side,
+        left: &CameraTracker,
+        right: &CameraTracker,
+        cal: &StereoCalibration,
+    ) -> Option<(bool, f64)> {
+        let t = match side {
+            Side::Left => left,
+            Side::Right => right,
+        };
+        let cam = camera(cal, side);
+        let p = t.views()[i].position?;
+        let (origin, dir) = ray(cam, p);
+        let (shells, near) = self.constraints(i);
+        let terms = shells.len() + usize::from(near.is_some());
+        let (_, cost) = best_on_ray(origin, dir, DEPTH_RANGE, &shells, near)?;
+        Some((cost <= terms as f64, cost))
+    }
+
+    /// The segment shells around marker `i`'s accepted neighbours, and its prediction.
+    fn constraints(&self, i: usize) -> (HVec<Shell, 3>, Option<Near>) {
+        let mut shells = HVec::new();
+        if let (Some(body), Some(r)) = (self.body, self.role[i]) {
+            for (s, seg) in SEGMENTS.iter().enumerate() {
+                let other = if seg.a == r {
+                    seg.b
+                } else if seg.b == r {
+                    seg.a
+                } else {
+                    continue;
+                };
+                let Some(j) = self.arm[other] else { continue };
+                if !self.work[j].accepted {
+                    continue;
+                }
+                let Some(e) = self.work[j].est else { continue };
+                let tol = body.tolerance(s) + 3.0 * e.sigma_lateral.max(e.sigma_depth * 0.5);
+                let _ = shells.push(Shell {
+                    centre: e.x,
+                    radius: body.lengths[s],
+                    tol,
+                });
+            }
+        }
+        (shells, self.prediction(i))
+    }
+
+    /// Two same-colour markers, both rejected, whose views are swapped in one camera: the
+    /// crossed pairing triangulates for both. The camera to swap in is the one that makes
+    /// the body (or, without neighbours, the motion) fit better.
+    fn unswap(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        for i in 0..self.n {
+            for j in i + 1..self.n {
+                if left.group_of(i) != left.group_of(j) {
+                    continue;
+                }
+                let (wi, wj) = (self.work[i], self.work[j]);
+                if !(wi.live[0] && wi.live[1] && wj.live[0] && wj.live[1]) {
+                    continue;
+                }
+                let straight = self.pair_cost(i, wi.est) + self.pair_cost(j, wj.est);
+                let (Some(li), Some(ri), Some(lj), Some(rj)) = (
+                    left.views()[i].position,
+                    right.views()[i].position,
+                    left.views()[j].position,
+                    right.views()[j].position,
+                ) else {
+                    continue;
+                };
+                // Crossed: (li, rj) and (lj, ri). If the left camera is the one that swapped,
+                // i is (lj, ri); if the right one, i is (li, rj).
+                let (Some((a, _)), Some((b, _))) =
+                    (self.triangulate(cal, li, rj), self.triangulate(cal, lj, ri))
+                else {
+                    continue;
+                };
+                let swap_left = self.pair_cost(i, Some(b)) + self.pair_cost(j, Some(a));
+                let swap_right = self.pair_cost(i, Some(a)) + self.pair_cost(j, Some(b));
+                let best = swap_left.min(swap_right);
+                if best + 1.0 < straight {
+                    if swap_left <= swap_right {
+                        left.swap_markers(i, j);
+                    } else {
+                        right.swap_markers(i, j);
+                    }
+                }
+            }
+        }
+        self.triangulate_live(left, right, cal);
+    }
+
+    /// How badly a candidate point fits marker `i`: the prediction and the segments to
+    /// triangulated neighbours, in units of their tolerances; a missing point costs 100.
+    fn pair_cost(&self, i: usize, est: Option<PointEstimate>) -> f64 {
+        let Some(e) = est else { return 100.0 };
+        let mut cost = 0.0;
+        if let Some(n) = self.prediction(i) {
+            cost += (e.x.distance(n.point) / n.tol).powi(2);
+        }
+        if let (Some(body), Some(r)) = (self.body, self.role[i]) {
+            for (s, seg) in SEGMENTS.iter().enumerate() {
+                let other = if seg.a == r {
+                    seg.b
+                } else if seg.b == r {
+                    seg.a
+                } else {
+                    continue;
+                };
+                let Some(j) = self.arm[other] else { continue };
+                if let Some(o) = self.work[j].est {
+                    cost += body.residual(s, &e, &o).powi(2).min(100.0);
+                }
+            }
+        }
+        cost
+    }
+
+    /// A same-colour marker's view that sits on a sibling's accepted view in that camera
+    /// is that sibling seen twice: the marker is hidden there.
+    fn check_hidden(&mut self, left: &mut CameraTracker, right: &mut CameraTracker) {
+        for side in [Side::Left, Side::Right] {
+            for i in 0..self.n {
+                if !self.work[i].live[side.index()] || self.work[i].accepted {
+                    continue;
+                }
+                let t = Self::tracker(side, left, right);
+                let (Some(p), r) = (t.views()[i].position, t.views()[i].radius) else {
+                    continue;
+                };
+                let hidden = (0..self.n).any(|j| {
+                    j != i
+                        && self.work[j].accepted
+                        && t.group_of(j) == t.group_of(i)
+                        && t.views()[j].position.is_some_and(|q| {
+                            let reach = (r.max(t.views()[j].radius) as i64) * 3 / 4;
+                            q.dist2(p.x, p.y) < reach * reach
+                        })
+                });
+                if hidden {
+                    self.work[i].reason = Some(Reason::Hidden);
+                    self.veto(i, side, left, right);
+                }
+            }
+        }
+    }
+
+    /// Final verdicts and the memory for the next frame.
+    fn conclude(&mut self, left: &CameraTracker, right: &CameraTracker, cal: &StereoCalibration) {
+        for i in 0..self.n {
+            let live = [left.is_tracked(i), right.is_tracked(i)];
+            let w = self.work[i];
+            let mut v = Verdict {
+                status: Status::Lost,
+                left: false,
+                right: false,
+                world: None,
+                reprojection_px: None,
+            };
+            let both = match (left.views()[i].position, right.views()[i].position) {
+                (Some(pl), Some(pr)) if live[0] && live[1] && (w.accepted || w.respawned) => {
+                    self.triangulate(cal, pl, pr)
+                }
+                _ => None,
+            };
+            if live[0] && live[1] && (w.accepted || w.respawned) {
+                if let Some((est, e)) = both {
+                    v = Verdict {
+                        status: Status::Tracked,
+                        left: true,
+                        right: true,
+                        world: Some(est.x),
+                        reprojection_px: Some(e),
+                    };
+                    self.remember(i, est.x);
+                    self.memory[i].alone = [0, 0];
+                }
+            } else if live[0] != live[1] {
+                let side = if live[0] { Side::Left } else { Side::Right };
+                if w.one_view_ok[side.index()] || w.respawned {
+                    v.status = Status::OneView;
+                    v.left = live[0];
+                    v.right = live[1];
+                    let t = if live[0] { left } else { right };
+                    if let Some(p) = t.views()[i].position {
+                        self.remember_on_ray(i, side, p, cal);
+                    }
+                }
+            }
+            if v.status == Status::Lost {
+                if let Some(r) = w.reason {
+                    v.status = Status::Rejected(r);
+                }
+            }
+            self.verdicts[i] = v;
+        }
+    }
+
+    fn remember(&mut self, i: usize, x: DVec3) {
+        let frame = self.frame;
+        let m = &mut self.memory[i];
+        let dt = frame.saturating_sub(m.at);
+        m.vel = match m.world {
+            Some(p) if (1..=3).contains(&dt) => {
+                let v = (x - p) / dt as f64;
+                v * 0.7 + m.vel * 0.3
+            }
+            _ => DVec3::ZERO,
+        };
+        m.world = Some(x);
+        m.at = frame;
+    }
+
+    /// A marker seen in one view: its best point on that ray keeps the prediction going.
+    fn remember_on_ray(&mut self, i: usize, side: Side, p: Point, cal: &StereoCalibration) {
+        let (origin, dir) = ray(camera(cal, side), p);
+        let (shells, near) = self.constraints(i);
+        if let Some((t, _)) = best_on_ray(origin, dir, DEPTH_RANGE, &shells, near) {
+            self.remember(i, origin + dir * t);
+        }
+    }
+}
+
+/// Whether the markers of `subset` (bits in [`ARM_MARKERS`] order) all fit the body:
+/// `(segments checked, Σ residual²)`, or `None` if a segment breaks it.
+fn subset_fits(
+    body: &BodyModel,
+    est: &[Option<PointEstimate>; 6],
+    subset: u8,
+) -> Option<(u32, f64)> {
+    let mut checked = 0;
+    let mut cost = 0.0;
+    for (s, seg) in SEGMENTS.iter().enumerate() {
+        if subset & (1 << seg.a) == 0 || subset & (1 << seg.b) == 0 {
+            continue;
+        }
+        let (Some(a), Some(b)) = (est[seg.a], est[seg.b]) else {
+            continue;
+        };
+        let r = body.residual(s, &a, &b);
+        if r.abs() > 1.0 {
+            return None;
+        }
+        checked += 1;
+        cost += r * r;
+    }
+    Some((checked, cost))
+}
+
+fn px(p: Point) -> DVec2 {
+    DVec2::new(p.u(), p.v())
+}
+
+fn camera(cal: &StereoCalibration, side: Side) -> &Camera {
+    match side {
+        Side::Left => &cal.left,
+        Side::Right => &cal.right,
+    }
+}
+
+/// The world ray of a pixel: camera centre and unit direction.
+fn ray(cam: &Camera, p: Point) -> (DVec3, DVec3) {
+    let n = cam.undistort(px(p));
+    let dir = (cam.rotation.transpose() * n.extend(1.0)).normalize();
+    (cam.centre(), dir)
+}
+
+/// `Some(())` if `x` is within [`DEPTH_RANGE`] of both cameras.
+fn in_depth_range(cal: &StereoCalibration, x: DVec3) -> Option<()> {
+    let (lo, hi) = DEPTH_RANGE;
+    let ok = |c: &Camera| {
+        let z = c.to_camera(x).z;
+        z >= lo && z <= hi
+    };
+    (ok(&cal.left) && ok(&cal.right)).then_some(())
+}

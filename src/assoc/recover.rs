@@ -1,0 +1,381 @@
+//! Recovery by geometry: lost views found again where the other view, the body and the
+//! marker's own motion say they must be.
+
+use glam::DVec3;
+
+use super::start::Pairing;
+use super::{camera, in_depth_range, ray, Assoc, Side, DEPTH_RANGE};
+use crate::body::{Near, PointEstimate, Shell};
+use crate::frame::YuyvFrame;
+use crate::stereo::{Camera, StereoCalibration};
+use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN};
+use crate::track::{CameraTracker, Point};
+
+/// A region's ball radius may be this factor off the marker's own (measured at the start):
+/// a region may be a partly hidden ball, or two touching ones.
+const RADIUS_FACTOR: f64 = 2.0;
+
+/// Margin added around a predicted search window, pixels.
+const WINDOW_MARGIN_PX: f64 = 8.0;
+
+/// Passes over the lost markers per frame: a marker found in one pass gives its
+/// neighbours a segment to be checked against in the next.
+const PASSES: usize = 3;
+
+/// A pixel rectangle `[x0, y0, x1, y1]` (inclusive), or `None` for the whole frame.
+type Window = Option<[i32; 4]>;
+
+fn union(a: Option<Window>, b: Window) -> Option<Window> {
+    match (a, b) {
+        (None, w) => Some(w),
+        (Some(None), _) | (_, None) => Some(None),
+        (Some(Some(a)), Some(b)) => Some(Some([
+            a[0].min(b[0]),
+            a[1].min(b[1]),
+            a[2].max(b[2]),
+            a[3].max(b[3]),
+        ])),
+    }
+}
+
+/// The window around the projections of `points` (with `radius_px` around each).
+fn window_of(cam: &Camera, points: &[(DVec3, f64)], w: u32, h: u32) -> Window {
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for &(p, r) in points {
+        let q = cam.project(p)?;
+        let rp = cam.fx * r / cam.to_camera(p).z.max(0.1) + WINDOW_MARGIN_PX;
+        x0 = x0.min(q.x - rp);
+        y0 = y0.min(q.y - rp);
+        x1 = x1.max(q.x + rp);
+        y1 = y1.max(q.y + rp);
+    }
+    if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
+        return None;
+    }
+    let clip = |v: f64, hi: u32| v.clamp(0.0, hi as f64 - 1.0) as i32;
+    Some([clip(x0, w), clip(y0, h), clip(x1, w), clip(y1, h)])
+}
+
+impl Assoc {
+    /// Which views need a search this frame, and where.
+    fn search_plan(
+        &self,
+        left: &CameraTracker,
+        right: &CameraTracker,
+        cal: &StereoCalibration,
+    ) -> [(u16, Option<Window>); 2] {
+        let mut plan: [(u16, Option<Window>); 2] = [(0, None), (0, None)];
+        for i in 0..self.n {
+            let w = self.work[i];
+            let live = w.live;
+            if (live[0] && live[1]) || !self.recovery[i] {
+                continue;
+            }
+            let Some(g) = left.group_of(i) else { continue };
+            let bit = 1u16 << g.min(15);
+            for side in [Side::Left, Side::Right] {
+                if live[side.index()] {
+                    continue;
+                }
+                let (tw, th) = match side {
+                    Side::Left => (left.width(), left.height()),
+                    Side::Right => (right.width(), right.height()),
+                };
+                let cam = camera(cal, side);
+                let radius = self.memory[i].radius_m.max(self.params.ball_radius_m);
+                let window = if live[side.other().index()] {
+                    // Along the other view's ray, where the body allows.
+                    let t = match side.other() {
+                        Side::Left => left,
+                        Side::Right => right,
+                    };
+                    t.views()[i].position.and_then(|p| {
+                        let pts = self.ray_samples(i, camera(cal, side.other()), p, radius);
+                        if pts.is_empty() {
+                            None
+                        } else {
+                            window_of(cam, &pts, tw, th)
+                        }
+                    })
+                } else {
+                    let (shells, near) = self.constraints(i);
+                    match (near, shells.first()) {
+                        (Some(n), _) => window_of(cam, &[(n.point, n.tol + radius)], tw, th),
+                        (None, Some(s)) => {
+                            window_of(cam, &[(s.centre, s.radius + s.tol + radius)], tw, th)
+                        }
+                        (None, None) => None,
+                    }
+                };
+                let p = &mut plan[side.index()];
+                p.0 |= bit;
+                p.1 = union(p.1, window);
+            }
+        }
+        plan
+    }
+
+    /// Points along the ray of marker `i`'s view at pixel `p` in `cam` where the body and
+    /// the prediction allow it (each within twice its tolerance), or the whole depth range
+    /// if nothing constrains it; each with `radius` for the window.
+    fn ray_samples(
+        &self,
+        i: usize,
+        cam: &Camera,
+        p: Point,
+        radius: f64,
+    ) -> heapless::Vec<(DVec3, f64), 24> {
+        let (origin, dir) = ray(cam, p);
+        let (shells, near) = self.constraints(i);
+        let mut out = heapless::Vec::new();
+        let (t0, t1) = DEPTH_RANGE;
+        let (i0, i1) = (1.0 / t0, 1.0 / t1);
+        for k in 0..24 {
+            let t = 1.0 / (i0 + (i1 - i0) * k as f64 / 23.0);
+            let x = origin + dir * t;
+            let ok = shells
+                .iter()
+                .all(|s| (x.distance(s.centre) - s.radius).abs() <= 2.0 * s.tol)
+                && near.is_none_or(|n| x.distance(n.point) <= 2.0 * n.tol);
+            if ok {
+                let _ = out.push((x, radius + 0.05));
+            }
+        }
+        out
+    }
+
+    /// Phase 3: finds lost views again.
+    pub(super) fn recover<T: AsRef<[u8]>>(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        lf: Option<&YuyvFrame<T>>,
+        rf: Option<&YuyvFrame<T>>,
+        cal: &StereoCalibration,
+    ) {
+        let plan = self.search_plan(left, right, cal);
+        if plan[0].0 == 0 && plan[1].0 == 0 {
+            return;
+        }
+        let mut scanned = [false; 2];
+        if let Some(f) = lf {
+            if plan[0].0 != 0 {
+                left.scan(f, plan[0].0, plan[0].1.flatten());
+                scanned[0] = true;
+                self.scans += u64::from(plan[0].1.flatten().is_none());
+            }
+        }
+        if let Some(f) = rf {
+            if plan[1].0 != 0 {
+                right.scan(f, plan[1].0, plan[1].1.flatten());
+                scanned[1] = true;
+                self.scans += u64::from(plan[1].1.flatten().is_none());
+            }
+        }
+        for _ in 0..PASSES {
+            let mut progress = false;
+            for i in 0..self.n {
+                let live = self.work[i].live;
+                if (live[0] && live[1]) || !self.recovery[i] {
+                    continue;
+                }
+                let found = if live[0] || live[1] {
+                    let anchor = if live[0] { Side::Left } else { Side::Right };
+                    let lost = anchor.other();
+                    if !scanned[lost.index()] || !self.work[i].one_view_ok[anchor.index()] {
+                        continue;
+                    }
+                    self.recover_view(i, anchor, left, right, cal)
+                } else {
+                    if !(scanned[0] && scanned[1]) {
+                        continue;
+                    }
+                    self.recover_pair(i, left, right, cal)
+                };
+                let Some((lb, rb, pairing)) = found else {
+                    continue;
+                };
+                if let (Some(b), Some(f)) = (lb, lf) {
+                    left.respawn(i, &b, f, true);
+                }
+                if let (Some(b), Some(f)) = (rb, rf) {
+                    right.respawn(i, &b, f, true);
+                }
+                let u = cal.uncertainty(pairing.world, self.params.pixel_sigma);
+                let w = &mut self.work[i];
+                w.live = [left.is_tracked(i), right.is_tracked(i)];
+                w.respawned = true;
+                w.accepted = true;
+                w.reason = None;
+                w.est = Some(PointEstimate {
+                    x: pairing.world,
+                    view: u.view,
+                    sigma_lateral: u.lateral,
+                    sigma_depth: u.depth,
+                });
+                progress = true;
+            }
+            if !progress {
+                break;
+            }
+        }
+    }
+
+    /// Whether region `b` of group `g` in `side` holds another live marker's view.
+    fn claimed(&self, i: usize, side: Side, t: &CameraTracker, b: &Blob) -> bool {
+        (0..self.n).any(|j| {
+            j != i
+                && self.work[j].live[side.index()]
+                && t.group_of(j) == t.group_of(i)
+                && t.views()[j]
+                    .position
+                    .is_some_and(|p| b.contains_q8(p.x, p.y, 2))
+        })
+    }
+
+    /// How well a pairing fits marker `i`: `None` if its size, a segment to an accepted
+    /// neighbour or its prediction rules it out, else the total cost.
+    fn fit(&self, i: usize, p: &Pairing) -> Option<f64> {
+        let mut cost = p.cost;
+        let own = self.memory[i].radius_m;
+        if own > 0.0 {
+            let k = p.radius_m / own;
+            if !(1.0 / RADIUS_FACTOR..=RADIUS_FACTOR).contains(&k) {
+                return None;
+            }
+            cost += (k.ln() / RADIUS_FACTOR.ln()).powi(2);
+        }
+        let (shells, near) = self.constraints(i);
+        cost += constraint_cost(&p.point, &shells, near, 1.0)?;
+        Some(cost)
+    }
+
+    /// Marker `i` is seen in `anchor` only: its region in the other view, along the
+    /// anchor's epipolar line.
+    fn recover_view(
+        &self,
+        i: usize,
+        anchor: Side,
+        left: &CameraTracker,
+        right: &CameraTracker,
+        cal: &StereoCalibration,
+    ) -> Option<(Option<Blob>, Option<Blob>, Pairing)> {
+        let g = left.group_of(i)?;
+        let (ta, tl) = match anchor {
+            Side::Left => (left, right),
+            Side::Right => (right, left),
+        };
+        let pa = ta.views()[i].position?;
+        let ra = ta.views()[i].radius.max(256);
+        // The anchor's view as a region of its own radius at its centre.
+        let a = Blob {
+            area: ((ra as f64 / 256.0).powi(2) * std::f64::consts::PI) as u32,
+            cx: pa.x,
+            cy: pa.y,
+            min_x: (pa.x - ra) >> 8,
+            min_y: (pa.y - ra) >> 8,
+            max_x: (pa.x + ra) >> 8,
+            max_y: (pa.y + ra) >> 8,
+        };
+        let mut best: Option<(f64, Blob, Pairing)> = None;
+        for b in tl.blobs(g) {
+            if !b.is_marker_like() || self.claimed(i, anchor.other(), tl, b) {
+                continue;
+            }
+            let pairing = match anchor {
+                Side::Left => self.pair(cal, &a, b),
+                Side::Right => self.pair(cal, b, &a),
+            };
+            let Some(p) = pairing else { continue };
+            let Some(cost) = self.fit(i, &p) else {
+                continue;
+            };
+            if best.as_ref().is_none_or(|(c, _, _)| cost < *c) {
+                best = Some((cost, *b, p));
+            }
+        }
+        let (_, b, p) = best?;
+        Some(match anchor {
+            Side::Left => (None, Some(b), p),
+            Side::Right => (Some(b), None, p),
+        })
+    }
+
+    /// Marker `i` is lost in both views: the stereo pair of its regions that fits its
+    /// neighbours and its motion. Not tried with nothing to check a pair against (an arm
+    /// marker waits for a neighbour; others take the best pair).
+    fn recover_pair(
+        &self,
+        i: usize,
+        left: &CameraTracker,
+        right: &CameraTracker,
+        cal: &StereoCalibration,
+    ) -> Option<(Option<Blob>, Option<Blob>, Pairing)> {
+        let g = left.group_of(i)?;
+        if g >= MAX_GROUPS_PER_SCAN {
+            return None;
+        }
+        let (shells, near) = self.constraints(i);
+        if shells.is_empty() && near.is_none() && self.role[i].is_some() && self.body.is_some() {
+            return None;
+        }
+        let mut best: Option<(f64, Blob, Blob, Pairing)> = None;
+        for lb in left.blobs(g) {
+            if !lb.is_marker_like() || self.claimed(i, Side::Left, left, lb) {
+                continue;
+            }
+            for rb in right.blobs(g) {
+                if !rb.is_marker_like() || self.claimed(i, Side::Right, right, rb) {
+                    continue;
+                }
+                let Some(p) = self.pair(cal, lb, rb) else {
+                    continue;
+                };
+                let Some(cost) = self.fit(i, &p) else {
+                    continue;
+                };
+                if best.as_ref().is_none_or(|(c, ..)| cost < *c) {
+                    best = Some((cost, *lb, *rb, p));
+                }
+            }
+        }
+        let (_, lb, rb, p) = best?;
+        in_depth_range(cal, p.world)?;
+        Some((Some(lb), Some(rb), p))
+    }
+}
+
+/// `Σ (residual / tol)²` of a point against the shells and the prediction, each `tol`
+/// widened by [`SIGMAS`] σ of the point's own stereo uncertainty along the residual, or
+/// `None` if one term is over `limit²`.
+pub(super) fn constraint_cost(
+    p: &PointEstimate,
+    shells: &[Shell],
+    near: Option<Near>,
+    limit: f64,
+) -> Option<f64> {
+    let x = p.x;
+    let mut cost = 0.0;
+    for s in shells {
+        let d = x - s.centre;
+        let tol = s.tol + SIGMAS * p.sigma_along(d.normalize_or(DVec3::X));
+        let r = (d.length() - s.radius) / tol;
+        if r.abs() > limit {
+            return None;
+        }
+        cost += r * r;
+    }
+    if let Some(n) = near {
+        let d = x - n.point;
+        let tol = n.tol + SIGMAS * p.sigma_along(d.normalize_or(DVec3::X));
+        let r = d.length() / tol;
+        if r > limit {
+            return None;
+        }
+        cost += r * r;
+    }
+    Some(cost)
+}
+
+/// Checks allow this many σ of a point's stereo uncertainty on top of their tolerance.
+const SIGMAS: f64 = 2.0;

@@ -1,0 +1,348 @@
+//! The start: the T-pose found in both views at once, confirmed over a few frames.
+
+use glam::DVec3;
+use heapless::Vec as HVec;
+
+use super::{in_depth_range, Assoc, Memory, Work};
+use crate::body::tpose::{self, Candidate, Layout};
+use crate::body::{BodyModel, PointEstimate, HUMAN};
+use crate::frame::YuyvFrame;
+use crate::stereo::{Camera, StereoCalibration};
+use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN};
+use crate::track::{CameraTracker, MAX_MARKERS};
+
+/// Most 3D candidates kept per colour group (the cheapest).
+pub(super) const MAX_CANDIDATES: usize = 32;
+
+/// Between two frames of the confirmation, no marker's region may move more than this in
+/// either view: pixels plus a share of its radius.
+const CONFIRM_MOVE: (f64, f64) = (1.5, 0.3);
+
+/// The two views' physical ball radii (region radius × depth / focal length) may differ
+/// by this factor for a stereo pair.
+const RADIUS_RATIO: f64 = 1.6;
+
+/// At the start, a candidate's ball radius may be this factor off `ball_radius_m`.
+const START_RADIUS_FACTOR: (f64, f64) = (0.4, 2.5);
+
+/// Confirmation storage.
+#[derive(Clone, Debug, Default)]
+pub(super) struct StartState {
+    streak: u32,
+    /// Each marker's region centres (left, right) in the last attempt, Q8 px.
+    last: [Option<[(i32, i32); 2]>; MAX_MARKERS],
+    models: HVec<BodyModel, 16>,
+}
+
+/// A stereo pair of regions as a 3D point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct Pairing {
+    pub world: DVec3,
+    /// Its stereo uncertainty for region centroids ([`REGION_PIXEL_SIGMA`]).
+    pub point: PointEstimate,
+    pub reprojection_px: f64,
+    /// Ball radius, metres (the mean of the two views' estimates).
+    pub radius_m: f64,
+    /// Reprojection and size disagreement in units of their limits, squared and summed.
+    pub cost: f64,
+}
+
+/// Centroid noise of a region from the scan (every second pixel), px.
+pub(super) const REGION_PIXEL_SIGMA: f64 = 0.5;
+
+/// A region's radius in pixels (a disk of its area).
+pub(super) fn blob_radius_px(b: &Blob) -> f64 {
+    (b.area as f64 / std::f64::consts::PI).sqrt()
+}
+
+fn depth(cam: &Camera, x: DVec3) -> f64 {
+    cam.to_camera(x).z
+}
+
+impl Assoc {
+    /// Largest reprojection error of a pairing of two regions: region centroids come from
+    /// a scan every second pixel, so they get a pixel more than tracked centres.
+    pub(super) fn pairing_limit_px(&self) -> f64 {
+        self.params.max_reprojection_px * 1.5 + 1.0
+    }
+
+    /// The 3D point two regions (left, right) of one colour make, if they can be one ball.
+    pub(super) fn pair(&self, cal: &StereoCalibration, l: &Blob, r: &Blob) -> Option<Pairing> {
+        let q = |b: &Blob| glam::DVec2::new(b.cx as f64 / 256.0, b.cy as f64 / 256.0);
+        let limit = self.pairing_limit_px();
+        let t = cal.triangulate(q(l), q(r), limit).ok()?;
+        in_depth_range(cal, t.point)?;
+        let rl = blob_radius_px(l) * depth(&cal.left, t.point) / cal.left.fx;
+        let rr = blob_radius_px(r) * depth(&cal.right, t.point) / cal.right.fx;
+        let ratio = rl / rr;
+        if !(1.0 / RADIUS_RATIO..=RADIUS_RATIO).contains(&ratio) {
+            return None;
+        }
+        let size = ratio.ln() / RADIUS_RATIO.ln();
+        let u = cal.uncertainty(t.point, REGION_PIXEL_SIGMA);
+        Some(Pairing {
+            world: t.point,
+            point: PointEstimate {
+                x: t.point,
+                view: u.view,
+                sigma_lateral: u.lateral,
+                sigma_depth: u.depth,
+            },
+            reprojection_px: t.reprojection_px,
+            radius_m: (rl + rr) / 2.0,
+            cost: (t.reprojection_px / limit).powi(2) + size * size,
+        })
+    }
+
+    /// One attempt at the start on this frame pair: scan both views whole, pair regions,
+    /// find the layout, confirm it; start the trackers when confirmed.
+    #[allow(clippy::needless_range_loop)] // markers index several parallel arrays
+    pub(super) fn try_start<T: AsRef<[u8]>>(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        lf: &YuyvFrame<T>,
+        rf: &YuyvFrame<T>,
+        cal: &StereoCalibration,
+    ) {
+        let groups = left.group_count().min(MAX_GROUPS_PER_SCAN);
+        let all = if groups >= 16 {
+            u16::MAX
+        } else {
+            (1u16 << groups) - 1
+        };
+        left.scan(lf, all, None);
+        right.scan(rf, all, None);
+        self.scans += 2;
+
+        // 3D candidates of every group: its marker-like regions paired across the views.
+        let mut cands: [HVec<(Candidate, f64), MAX_CANDIDATES>; MAX_GROUPS_PER_SCAN] =
+            Default::default();
+        for (g, list) in cands.iter_mut().enumerate().take(groups) {
+            for (a, lb) in left.blobs(g).iter().enumerate() {
+                if !lb.is_marker_like() {
+                    continue;
+                }
+                for (b, rb) in right.blobs(g).iter().enumerate() {
+                    if !rb.is_marker_like() {
+                        continue;
+                    }
+                    let Some(p) = self.pair(cal, lb, rb) else {
+                        continue;
+                    };
+                    let (lo, hi) = START_RADIUS_FACTOR;
+                    let k = p.radius_m / self.params.ball_radius_m;
+                    if !(lo..=hi).contains(&k) {
+                        continue;
+                    }
+                    let c = Candidate {
+                        world: p.world,
+                        point: p.point,
+                        group: g as u8,
+                        left: a as u8,
+                        right: b as u8,
+                        cost: p.cost,
+                    };
+                    insert_cheapest(list, (c, p.radius_m));
+                }
+            }
+        }
+
+        let Some(found) = self.layout(left, cal, &cands) else {
+            self.start.streak = 0;
+            self.start.models.clear();
+            return;
+        };
+        // The same layout, still, frame after frame (judged in the images: depth from a
+        // scan's region centres jitters by centimetres at small sizes).
+        let centres = |c: &Candidate| {
+            let g = c.group as usize;
+            let (l, r) = (
+                left.blobs(g)[c.left as usize],
+                right.blobs(g)[c.right as usize],
+            );
+            [(l.cx, l.cy), (r.cx, r.cy)]
+        };
+        let same = (0..self.n).all(|i| match (found[i], self.start.last[i]) {
+            (Some((c, _)), Some(last)) => {
+                let now = centres(&c);
+                let g = c.group as usize;
+                let radius = blob_radius_px(&left.blobs(g)[c.left as usize]);
+                let limit = (CONFIRM_MOVE.0 + CONFIRM_MOVE.1 * radius) * 256.0;
+                now.iter().zip(last).all(|(a, b)| {
+                    let (dx, dy) = ((a.0 - b.0) as f64, (a.1 - b.1) as f64);
+                    dx.hypot(dy) <= limit
+                })
+            }
+            _ => false,
+        });
+        if !same {
+            self.start.streak = 0;
+            self.start.models.clear();
+        }
+        self.start.streak += 1;
+        for i in 0..self.n {
+            self.start.last[i] = found[i].map(|(c, _)| centres(&c));
+        }
+        if self.arm.iter().all(Option::is_some) {
+            let pts = self.arm.map(|i| {
+                let i = i.unwrap_or(0);
+                found[i].map_or(DVec3::ZERO, |(c, _)| c.world)
+            });
+            if self.start.models.is_full() {
+                self.start.models.remove(0);
+            }
+            let _ = self.start.models.push(BodyModel::measure(&pts));
+        }
+        if self.start.streak < self.params.confirm_frames {
+            return;
+        }
+
+        // Start: every marker's particles over its regions in both views.
+        for i in 0..self.n {
+            let Some((c, radius_m)) = found[i] else {
+                continue;
+            };
+            let (lb, rb) = {
+                let g = c.group as usize;
+                (
+                    left.blobs(g)[c.left as usize],
+                    right.blobs(g)[c.right as usize],
+                )
+            };
+            left.respawn(i, &lb, lf, false);
+            right.respawn(i, &rb, rf, false);
+            self.memory[i] = Memory {
+                world: Some(c.world),
+                at: self.frame,
+                radius_m,
+                ..Memory::default()
+            };
+            self.work[i] = Work {
+                respawned: true,
+                accepted: true,
+                ..Work::default()
+            };
+        }
+        if self.arm.iter().all(Option::is_some) {
+            self.body = BodyModel::median(&self.start.models);
+        } else {
+            // Some arm markers are not configured: their segments are not checked, the
+            // others' are, with lengths measured where both ends exist.
+            self.body = self.partial_body(&found);
+        }
+        self.started = true;
+    }
+
+    /// The lengths of the segments whose two ends are configured. The others stay 0 and
+    /// are never checked: a segment is checked only when both its markers have points.
+    fn partial_body(&self, found: &[Option<(Candidate, f64)>; MAX_MARKERS]) -> Option<BodyModel> {
+        let pts = self
+            .arm
+            .map(|i| i.and_then(|i| found[i]).map(|(c, _)| c.world));
+        if pts.iter().all(Option::is_none) {
+            return None;
+        }
+        let mut lengths = [0.0; 5];
+        for (s, seg) in crate::body::SEGMENTS.iter().enumerate() {
+            if let (Some(a), Some(b)) = (pts[seg.a], pts[seg.b]) {
+                lengths[s] = a.distance(b);
+            }
+        }
+        Some(BodyModel { lengths })
+    }
+
+    /// Which candidate is which marker: the T-pose search for the arm markers, then the
+    /// other markers of each colour in image order among what is left.
+    #[allow(clippy::needless_range_loop)] // groups index several parallel arrays
+    fn layout(
+        &self,
+        left: &CameraTracker,
+        cal: &StereoCalibration,
+        cands: &[HVec<(Candidate, f64), MAX_CANDIDATES>; MAX_GROUPS_PER_SCAN],
+    ) -> Option<[Option<(Candidate, f64)>; MAX_MARKERS]> {
+        let mut out: [Option<(Candidate, f64)>; MAX_MARKERS] = [None; MAX_MARKERS];
+        let mut plain: [HVec<Candidate, MAX_CANDIDATES>; MAX_GROUPS_PER_SCAN] = Default::default();
+        for (g, list) in cands.iter().enumerate() {
+            for (c, _) in list {
+                let _ = plain[g].push(*c);
+            }
+        }
+        let has_arm = self.arm.iter().any(Option::is_some);
+        if has_arm {
+            let candidates = self.arm.map(|i| {
+                let i = i?;
+                let g = left.group_of(i)?;
+                Some(plain.get(g)?.as_slice())
+            });
+            let image_right = cal.left.rotation.row(0);
+            let found = tpose::search(&Layout {
+                candidates,
+                image_right,
+                up: DVec3::Y,
+                ranges: HUMAN,
+            })?;
+            for (r, pick) in found.pick.iter().enumerate() {
+                let (Some(i), Some(k)) = (self.arm[r], pick) else {
+                    continue;
+                };
+                let g = left.group_of(i)?;
+                out[i] = Some(cands[g][*k]);
+            }
+        }
+        // Markers outside the arm model: per colour, the cheapest pairings that share no
+        // region with one another or with the arm markers, in image order.
+        for g in 0..left.group_count().min(MAX_GROUPS_PER_SCAN) {
+            let mut members: HVec<usize, MAX_MARKERS> = (0..self.n)
+                .filter(|&i| self.role[i].is_none() && left.group_of(i) == Some(g))
+                .collect();
+            if members.is_empty() {
+                continue;
+            }
+            members.sort_unstable_by_key(|&i| (self.order[i], i));
+            let mut chosen: HVec<(Candidate, f64), MAX_MARKERS> = HVec::new();
+            for &(c, r) in cands[g].iter() {
+                if chosen.len() == members.len() {
+                    break;
+                }
+                let used = |p: &Candidate| p.left == c.left || p.right == c.right;
+                let clash = chosen.iter().any(|(p, _)| used(p))
+                    || out
+                        .iter()
+                        .flatten()
+                        .any(|(p, _)| p.group == c.group && used(p));
+                if !clash {
+                    let _ = chosen.push((c, r));
+                }
+            }
+            if chosen.len() < members.len() {
+                return None;
+            }
+            // Image order: by the left view's region position.
+            let u = |c: &Candidate| left.blobs(g)[c.left as usize].cx;
+            chosen.sort_unstable_by_key(|(c, _)| u(c));
+            for (&i, c) in members.iter().zip(chosen) {
+                out[i] = Some(c);
+            }
+        }
+        if (0..self.n).any(|i| out[i].is_none()) {
+            return None;
+        }
+        Some(out)
+    }
+}
+
+/// Keeps `list` the cheapest [`MAX_CANDIDATES`], cheapest first.
+fn insert_cheapest(list: &mut HVec<(Candidate, f64), MAX_CANDIDATES>, item: (Candidate, f64)) {
+    let pos = list
+        .iter()
+        .position(|(c, _)| item.0.cost < c.cost)
+        .unwrap_or(list.len());
+    if pos >= MAX_CANDIDATES {
+        return;
+    }
+    if list.is_full() {
+        list.pop();
+    }
+    let _ = list.insert(pos, item);
+}

@@ -1,0 +1,238 @@
+//! The association stage on hand-made stereo frames: balls drawn as flat disks where two
+//! calibrated cameras see them, a grey room, and distractors placed on purpose.
+
+use glam::{DMat3, DVec3};
+
+use super::*;
+use crate::color::rgb_to_ycbcr;
+use crate::track::params::MarkerParams;
+
+const W: u32 = 320;
+const H: u32 = 240;
+const RED: [u8; 3] = [208, 48, 106];
+const GREEN: [u8; 3] = [40, 180, 70];
+const BLUE: [u8; 3] = [40, 80, 220];
+const BALL: f64 = 0.03;
+
+/// A camera at `centre` looking at `target`, x axis toward world +X-ish (as the scenes).
+fn look_at(centre: DVec3, target: DVec3) -> Camera {
+    let z = (target - centre).normalize();
+    let x = z.cross(DVec3::Y).normalize();
+    let y = z.cross(x);
+    let rotation = DMat3::from_cols(x, y, z).transpose();
+    Camera {
+        fx: 300.0,
+        fy: 300.0,
+        cx: 160.0,
+        cy: 120.0,
+        dist: [0.0; 5],
+        rotation,
+        translation: -(rotation * centre),
+    }
+}
+
+fn rig() -> StereoCalibration {
+    let target = DVec3::new(0.0, 1.3, 0.0);
+    StereoCalibration {
+        left: look_at(DVec3::new(-0.15, 1.3, 2.5), target),
+        right: look_at(DVec3::new(0.15, 1.3, 2.5), target),
+    }
+}
+
+/// The T-pose of the scenes: shoulders ±0.2, elbows ±0.5, hands ±0.78 at 1.45 m.
+fn tpose() -> [DVec3; 6] {
+    [
+        DVec3::new(0.2, 1.45, 0.0),
+        DVec3::new(0.5, 1.45, 0.0),
+        DVec3::new(0.78, 1.45, 0.0),
+        DVec3::new(-0.2, 1.45, 0.0),
+        DVec3::new(-0.5, 1.45, 0.0),
+        DVec3::new(-0.78, 1.45, 0.0),
+    ]
+}
+
+const COLORS: [[u8; 3]; 6] = [RED, GREEN, BLUE, RED, GREEN, BLUE];
+
+fn specs() -> Vec<MarkerSpec> {
+    ARM_MARKERS
+        .iter()
+        .zip(COLORS)
+        .map(|(name, color)| MarkerSpec {
+            name: name.to_string(),
+            color,
+            params: MarkerParams::default(),
+        })
+        .collect()
+}
+
+/// A grey frame with the balls (world centre, colour), nearest drawn last.
+fn render(cam: &Camera, balls: &[(DVec3, [u8; 3])]) -> Vec<u8> {
+    let grey = rgb_to_ycbcr([112, 114, 118]);
+    let mut px = vec![grey; (W * H) as usize];
+    let mut order: Vec<&(DVec3, [u8; 3])> = balls.iter().collect();
+    order.sort_by(|a, b| cam.to_camera(b.0).z.total_cmp(&cam.to_camera(a.0).z));
+    for &(c, rgb) in order {
+        let Some(p) = cam.project(c) else { continue };
+        let r = cam.fx * BALL / cam.to_camera(c).z;
+        let col = rgb_to_ycbcr(rgb);
+        for y in 0..H {
+            for x in 0..W {
+                let (dx, dy) = (x as f64 - p.x, y as f64 - p.y);
+                if dx * dx + dy * dy <= r * r {
+                    px[(y * W + x) as usize] = col;
+                }
+            }
+        }
+    }
+    let mut out = Vec::with_capacity((W * H * 2) as usize);
+    for pair in px.chunks(2) {
+        let (a, b) = (pair[0], pair[1]);
+        out.extend_from_slice(&[a[0], ((a[1] as u16 + b[1] as u16) / 2) as u8, b[0]]);
+        out.push(((a[2] as u16 + b[2] as u16) / 2) as u8);
+    }
+    out
+}
+
+struct Rig {
+    cal: StereoCalibration,
+    left: CameraTracker,
+    right: CameraTracker,
+    assoc: Assoc,
+}
+
+impl Rig {
+    fn new() -> Rig {
+        let s = specs();
+        let left = CameraTracker::new(&s, W, H, 1, 0);
+        let right = left.sibling(&s, W, H, 1, 1);
+        Rig {
+            cal: rig(),
+            left,
+            right,
+            assoc: Assoc::new(
+                &s,
+                AssocParams {
+                    ball_radius_m: BALL,
+                    ..AssocParams::default()
+                },
+            ),
+        }
+    }
+
+    /// One frame of `balls` through both trackers and the stage.
+    fn step(&mut self, balls: &[(DVec3, [u8; 3])]) -> [Verdict; 6] {
+        let (lb, rb) = (
+            render(&self.cal.left, balls),
+            render(&self.cal.right, balls),
+        );
+        let lf = YuyvFrame::new_checked(&lb[..], W, H).unwrap();
+        let rf = YuyvFrame::new_checked(&rb[..], W, H).unwrap();
+        self.left.track_phase(&lf);
+        self.right.track_phase(&rf);
+        self.assoc.step(
+            &mut self.left,
+            &mut self.right,
+            Some(&lf),
+            Some(&rf),
+            &self.cal,
+        );
+        std::array::from_fn(|i| self.assoc.verdicts()[i])
+    }
+}
+
+fn person(points: &[DVec3; 6]) -> Vec<(DVec3, [u8; 3])> {
+    points.iter().copied().zip(COLORS).collect()
+}
+
+#[test]
+fn starts_after_the_tpose_is_confirmed_and_ignores_a_ball_of_hand_colour() {
+    let mut rig = Rig::new();
+    // A hand-coloured ball on a shelf at hand height, 0.5 m beyond the right hand.
+    let mut balls = person(&tpose());
+    balls.push((DVec3::new(-1.2, 1.4, -0.4), BLUE));
+    for f in 0..2 {
+        let v = rig.step(&balls);
+        assert!(v.iter().all(|v| v.status == Status::Searching), "frame {f}");
+    }
+    let v = rig.step(&balls);
+    for (m, v) in v.iter().enumerate() {
+        assert_eq!(v.status, Status::Tracked, "{}", ARM_MARKERS[m]);
+        let e = v.world.unwrap().distance(tpose()[m]);
+        assert!(e < 0.05, "{}: {e} m", ARM_MARKERS[m]);
+    }
+    let body = rig.assoc.body().unwrap();
+    for (got, want) in body.lengths.iter().zip([0.4, 0.3, 0.28, 0.3, 0.28]) {
+        assert!((got - want).abs() < 0.02, "{:?}", body.lengths);
+    }
+}
+
+#[test]
+fn no_start_without_a_tpose() {
+    let mut rig = Rig::new();
+    // Arms hanging.
+    let mut p = tpose();
+    for (e, h) in [(1, 2), (4, 5)] {
+        p[e] = p[e - 1] - DVec3::new(0.0, 0.3, 0.0);
+        p[h] = p[e] - DVec3::new(0.0, 0.28, 0.0);
+    }
+    for _ in 0..5 {
+        let v = rig.step(&person(&p));
+        assert!(v.iter().all(|v| v.status == Status::Searching));
+    }
+}
+
+#[test]
+fn a_view_on_a_distractor_is_rejected_and_recovered_on_the_epipolar_line() {
+    let mut rig = Rig::new();
+    let ball = DVec3::new(-0.9, 1.1, -0.2);
+    let mut balls = person(&tpose());
+    balls.push((ball, BLUE));
+    for _ in 0..4 {
+        rig.step(&balls);
+    }
+    assert!(rig.assoc.started());
+    // The right camera's r_hand filter jumps to the distractor.
+    let (rf, blob) = {
+        let rb = render(&rig.cal.right, &balls);
+        let f = YuyvFrame::new_checked(rb.clone(), W, H).unwrap();
+        rig.right.scan(&f, 0b111, None);
+        let p = rig.cal.right.project(ball).unwrap();
+        let b = *rig
+            .right
+            .blobs(2)
+            .iter()
+            .find(|b| b.contains_q8((p.x * 256.0) as i32, (p.y * 256.0) as i32, 1))
+            .unwrap();
+        (f, b)
+    };
+    rig.right.respawn(5, &blob, &rf, false);
+    let v = rig.step(&balls);
+    // Not reported on the ball; found again at the hand in the same frame.
+    let r_hand = v[5];
+    assert_eq!(r_hand.status, Status::Tracked, "{r_hand:?}");
+    assert!(
+        r_hand.world.unwrap().distance(tpose()[5]) < 0.05,
+        "{r_hand:?}"
+    );
+}
+
+#[test]
+fn swapped_hands_in_one_view_are_swapped_back() {
+    let mut rig = Rig::new();
+    let balls = person(&tpose());
+    for _ in 0..4 {
+        rig.step(&balls);
+    }
+    rig.left.swap_markers(2, 5);
+    let v = rig.step(&balls);
+    // Swapped back, not dropped and found again: no recovery was needed.
+    let recoveries: u32 = [2, 5]
+        .iter()
+        .map(|&m| rig.left.views()[m].recoveries + rig.right.views()[m].recoveries)
+        .sum();
+    assert_eq!(recoveries, 0);
+    for m in [2, 5] {
+        assert_eq!(v[m].status, Status::Tracked, "{m}: {:?}", v[m]);
+        assert!(v[m].world.unwrap().distance(tpose()[m]) < 0.05);
+    }
+}
