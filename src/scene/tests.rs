@@ -457,3 +457,55 @@ fn diag() {
         }
     }
 }
+
+/// FNV-1a over bytes: a stable fingerprint of a render.
+fn fnv(bytes: &[u8], mut h: u64) -> u64 {
+    for &b in bytes {
+        h = (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3);
+    }
+    h
+}
+
+/// Fingerprints of the original five presets (both views of five frames at 320x240, their
+/// truth and the configured colours), taken before the harder scenes were added: every new
+/// spec field defaults to what these presets always rendered, so they must not move. The
+/// same values on x86 and under qemu for aarch64/armv7 is the cross-CPU determinism promise.
+/// A deliberate change to these scenes updates the values (the test prints the new ones).
+const GOLDEN: [(&str, u64); 5] = [
+    ("tpose", 0x9756_4ac8_bcaf_41ae),
+    ("arms", 0xfa99_3fa7_d1c4_bb2c),
+    ("swing", 0xb616_9bdb_4499_436d),
+    ("cross", 0xf522_405b_3625_a524),
+    ("occlusion", 0x5a25_cbb7_6a6d_5f21),
+];
+
+#[test]
+fn original_presets_render_the_same_bytes() {
+    let mut got = Vec::new();
+    for (name, _) in GOLDEN {
+        let spec = preset(name).unwrap().with_size(320, 240);
+        let mut r = Renderer::new(&spec);
+        let mut h = fnv(format!("{:?}", r.markers()).as_bytes(), 0xcbf2_9ce4_8422_2325);
+        for f in [0, 25, 47, 70, 89] {
+            let (l, rt) = frames(&mut r, f);
+            h = fnv(&l, fnv(&rt, h));
+            for t in r.truth(f) {
+                let fields = format!(
+                    "{} {:?} {:?} {:?} {:?} {:?} {:?} {:?}",
+                    t.name,
+                    t.world,
+                    t.left,
+                    t.right,
+                    t.left_visible,
+                    t.right_visible,
+                    t.left_radius,
+                    t.right_radius
+                );
+                h = fnv(fields.as_bytes(), h);
+            }
+        }
+        eprintln!("(\"{name}\", {h:#018x}),");
+        got.push((name, h));
+    }
+    assert_eq!(got, GOLDEN);
+}
