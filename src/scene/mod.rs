@@ -8,8 +8,10 @@
 //! Behind it a textured wall with clutter and a floor.
 //!
 //! Each frame: ray-cast the figure into a depth buffer over the precomputed background
-//! (only inside each shape's projected box), draw the markers as Lambert-shaded disks at
-//! `Camera::project(centre)` with radius `fx * R / z` and 4x4-supersampled edges, average
+//! (only inside each shape's projected box), draw the markers as disks shaded as the sphere
+//! they stand for (Lambert with an ambient term; with [`Lighting::Side`] also a Blinn-Phong
+//! highlight) at `Camera::project(centre)` with radius `fx * R / z` and 4x4-supersampled
+//! edges, average
 //! `blur_subframes` such renders over the exposure, add seeded sensor noise per RGB channel,
 //! round, and convert to YUYV (BT.601 limited range, exact integer rounding, see [`yuyv`]).
 //!
@@ -30,6 +32,9 @@
 //! | `swing`     | 120    | 2.0   | 1    | left forearm rises to 40 degrees past vertical (20..38), then from frame 42 swings at 16 deg/frame (18.1 px/frame), reversing instantly every 5 frames; other markers still |
 //! | `cross`     | 130    | 2.0   | 1    | hands come in front of the body (20..50), then move vertically in opposite directions 0.068 m apart, passing every 20 frames (60, 80, ...) about 18 px apart (1.1 diameters, a ~2 px gap); forearms never cross |
 //! | `occlusion` | 90     | 2.0   | 1    | a board slides in front of the right hand (20..34), parks, slides out (41..55); the hand is wholly hidden in both cameras in frames 33..=42 |
+//! | `shaded`    | 30     | 0     | 1    | static T-pose under the side light ([`Lighting::Side`]): every ball has a shading gradient and a highlight off its centre; otherwise clean (the target for an unbiased centre) |
+//!
+//! The first five are lit from near the cameras ([`Lighting::Front`]).
 //!
 //! Determinism: the same spec gives the same bytes on every CPU. Only IEEE `+ - * / sqrt`,
 //! `floor` and a polynomial sine are used, the noise is PCG32 seeded per frame and camera,
@@ -50,7 +55,7 @@ use crate::stereo::{Camera, StereoCalibration};
 pub use motion::{ArmAngles, Motion, FOREARM, MARKER_RADIUS, NOMINAL_FPS, UPPER_ARM};
 
 /// The preset names, for [`preset`].
-pub const PRESETS: &[&str] = &["tpose", "arms", "swing", "cross", "occlusion"];
+pub const PRESETS: &[&str] = &["tpose", "arms", "swing", "cross", "occlusion", "shaded"];
 
 /// Shoulder markers: crimson, hue about 338 degrees (near the 0/360 wrap on purpose).
 pub const SHOULDER_COLOR: [u8; 3] = [0xd0, 0x30, 0x6a];
@@ -88,20 +93,36 @@ pub struct SceneSpec {
     /// A flat patch of the shoulder colour on the wall, low left in the images (for
     /// background-rejection tests).
     pub decoy: bool,
+    /// Where the light comes from.
+    pub lighting: Lighting,
     pub motion: Motion,
+}
+
+/// Where the scene's light comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Lighting {
+    /// From near the cameras, no highlights: a marker's shading is nearly symmetric about
+    /// its centre (the original presets).
+    Front,
+    /// A key light 45 degrees up and 50 degrees to the side (the image's right): a visible
+    /// shading gradient across every ball (dark side 35 % of its colour) and a white-ish
+    /// highlight up and right of the centre, so the projected centre is neither the
+    /// brightest point nor the centroid of the bright pixels.
+    Side,
+}
+
+impl Lighting {
+    fn light(self) -> raster::Light {
+        match self {
+            Lighting::Front => raster::Light::front(),
+            Lighting::Side => raster::Light::side(),
+        }
+    }
 }
 
 /// A preset by name (one of [`PRESETS`]) at 640x480, 30 fps.
 pub fn preset(name: &str) -> Option<SceneSpec> {
-    let (motion, frames, noise, blur) = match name {
-        "tpose" => (Motion::TPose, 30, 0.0, 1),
-        "arms" => (Motion::Arms, 140, 2.0, 3),
-        "swing" => (Motion::Swing, 120, 2.0, 1),
-        "cross" => (Motion::Cross, 130, 2.0, 1),
-        "occlusion" => (Motion::Occlusion, 90, 2.0, 1),
-        _ => return None,
-    };
-    Some(SceneSpec {
+    let base = |motion, frames, noise, blur| SceneSpec {
         name: name.to_string(),
         width: 640,
         height: 480,
@@ -114,7 +135,17 @@ pub fn preset(name: &str) -> Option<SceneSpec> {
         distortion: -0.05,
         clutter: true,
         decoy: false,
+        lighting: Lighting::Front,
         motion,
+    };
+    Some(match name {
+        "tpose" => base(Motion::TPose, 30, 0.0, 1),
+        "arms" => base(Motion::Arms, 140, 2.0, 3),
+        "swing" => base(Motion::Swing, 120, 2.0, 1),
+        "cross" => base(Motion::Cross, 130, 2.0, 1),
+        "occlusion" => base(Motion::Occlusion, 90, 2.0, 1),
+        "shaded" => base(Motion::TPose, 30, 0.0, 1).with_lighting(Lighting::Side),
+        _ => return None,
     })
 }
 
@@ -160,6 +191,10 @@ impl SceneSpec {
     }
     pub fn with_decoy(mut self, on: bool) -> Self {
         self.decoy = on;
+        self
+    }
+    pub fn with_lighting(mut self, lighting: Lighting) -> Self {
+        self.lighting = lighting;
         self
     }
     /// No noise, no blur.
@@ -259,7 +294,18 @@ impl Renderer {
         let colors = base.map(|c| c.map(f32::from));
         let decoy = spec.decoy.then_some(colors[0]);
         let blur = spec.blur_subframes > 1;
-        let view = |cam| raster::View::new(cam, spec.width, spec.height, spec.clutter, decoy, blur);
+        let light = spec.lighting.light();
+        let view = |cam| {
+            raster::View::new(
+                cam,
+                spec.width,
+                spec.height,
+                spec.clutter,
+                decoy,
+                blur,
+                light,
+            )
+        };
         let mut r = Renderer {
             spec: spec.clone(),
             calibration,

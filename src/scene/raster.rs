@@ -11,7 +11,7 @@
 
 use glam::{DVec2, DVec3};
 
-use super::motion::{Pose, BOARD_HALF, FOREARM, MARKER_RADIUS, UPPER_ARM};
+use super::motion::{sin_cos, Pose, BOARD_HALF, FOREARM, MARKER_RADIUS, UPPER_ARM};
 use crate::stereo::Camera;
 
 pub type Rgb = [f32; 3];
@@ -25,11 +25,51 @@ const SS: usize = 4;
 /// Sub-samples per pixel.
 pub const SAMPLES: u8 = (SS * SS) as u8;
 
-/// Lighting: unit direction toward the light (world), near the cameras so a marker's
-/// shading is close to symmetric about its centre; ambient and diffuse weights.
-const LIGHT: DVec3 = DVec3::new(-0.15, 0.3, 1.0);
-const AMBIENT: f64 = 0.55;
-const DIFFUSE: f64 = 0.45;
+/// How the scene is lit: one directional light, Lambert shading with an ambient term, and
+/// on glossy surfaces a Blinn-Phong highlight (`specular * max(n.h, 0)^shininess` of full
+/// white, added where the surface faces the light).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Light {
+    /// Unit direction toward the light, world.
+    pub dir: DVec3,
+    pub ambient: f64,
+    pub diffuse: f64,
+    /// Highlight strength in units of full white (255 DN); 0 = no highlight.
+    pub specular: f64,
+    /// The Blinn-Phong exponent is `2^shininess_log2` (computed by squaring).
+    pub shininess_log2: u32,
+}
+
+impl Light {
+    /// Light from near the cameras, so a marker's shading is close to symmetric about its
+    /// centre; no highlight. What the original presets use.
+    pub fn front() -> Light {
+        Light {
+            dir: DVec3::new(-0.15, 0.3, 1.0).normalize(),
+            ambient: 0.55,
+            diffuse: 0.45,
+            specular: 0.0,
+            shininess_log2: 0,
+        }
+    }
+
+    /// A key light 45 degrees up and 50 degrees to the side (toward world +X, the image's
+    /// right) from the cameras' direction: a ball's lit side is up and right, its dark
+    /// side keeps the ambient 35 % of its colour, and glossy balls carry a white-ish
+    /// highlight about 0.3-0.4 radii up and right of the disk centre (the half vector of
+    /// light and view direction).
+    pub fn side() -> Light {
+        let (se, ce) = sin_cos(45f64.to_radians());
+        let (sa, ca) = sin_cos(50f64.to_radians());
+        Light {
+            dir: DVec3::new(ce * sa, se, ce * ca),
+            ambient: 0.35,
+            diffuse: 0.75,
+            specular: 0.55,
+            shininess_log2: 5,
+        }
+    }
+}
 
 /// The wall (plane z = WALL_Z) and the floor (y = 0), world metres.
 const WALL_Z: f64 = -1.0;
@@ -64,10 +104,18 @@ pub enum Shape {
     },
 }
 
+/// How a surface reflects: matte (Lambert only) or glossy (Lambert and a highlight).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Finish {
+    Matte,
+    Glossy,
+}
+
 #[derive(Clone, Copy, Debug)]
 pub struct Prim {
     pub shape: Shape,
     pub color: Rgb,
+    pub finish: Finish,
 }
 
 impl Shape {
@@ -171,7 +219,11 @@ impl Shape {
 pub fn world_prims(pose: &Pose, out: &mut Vec<Prim>) {
     out.clear();
     let axes = [DVec3::X, DVec3::Y, DVec3::Z];
-    let p = |shape: Shape, color: Rgb| Prim { shape, color };
+    let p = |shape: Shape, color: Rgb| Prim {
+        shape,
+        color,
+        finish: Finish::Matte,
+    };
     out.push(p(
         Shape::Cuboid {
             c: DVec3::new(0.0, 1.165, 0.0),
@@ -375,7 +427,9 @@ pub struct View {
     pub cam: Camera,
     width: usize,
     height: usize,
-    light: DVec3,
+    light: Light,
+    /// `light.dir` in camera coordinates.
+    light_dir: DVec3,
     rays: Vec<[f32; 3]>,
     bg: Vec<Rgb>,
     bg_depth: Vec<f32>,
@@ -401,6 +455,7 @@ impl View {
         clutter: bool,
         decoy: Option<Rgb>,
         blur: bool,
+        light: Light,
     ) -> View {
         let (w, h) = (width as usize, height as usize);
         let n = w * h;
@@ -422,7 +477,8 @@ impl View {
             cam,
             width: w,
             height: h,
-            light: cam.rotation * LIGHT.normalize(),
+            light,
+            light_dir: cam.rotation * light.dir,
             rays,
             rgb: bg.clone(),
             depth: bg_depth.clone(),
@@ -456,9 +512,22 @@ impl View {
         self.dirty = [0; 4];
     }
 
-    fn shade(&self, n: DVec3, c: Rgb) -> Rgb {
-        let k = (AMBIENT + DIFFUSE * n.dot(self.light).max(0.0)) as f32;
-        c.map(|v| v * k)
+    /// The colour `c` of a surface with unit normal `n` seen from unit direction `v`
+    /// (surface toward the camera), both in camera coordinates.
+    fn shade(&self, n: DVec3, v: DVec3, c: Rgb, finish: Finish) -> Rgb {
+        let l = &self.light;
+        let ndl = n.dot(self.light_dir).max(0.0);
+        let k = (l.ambient + l.diffuse * ndl) as f32;
+        if finish == Finish::Matte || l.specular == 0.0 || ndl == 0.0 {
+            return c.map(|x| x * k);
+        }
+        let h = (self.light_dir + v).normalize();
+        let mut s = n.dot(h).max(0.0);
+        for _ in 0..l.shininess_log2 {
+            s *= s;
+        }
+        let white = (l.specular * s * 255.0) as f32;
+        c.map(|x| x * k + white)
     }
 
     /// Pixel rectangle `(x0, y0, x1, y1)` (exclusive ends) holding the projection of the
@@ -561,7 +630,8 @@ impl View {
                 if let Some(t) = prim.shape.hit(d) {
                     if (t as f32) < self.depth[i] {
                         self.depth[i] = t as f32;
-                        self.rgb[i] = self.shade(prim.shape.normal(d * t), prim.color);
+                        let n = prim.shape.normal(d * t);
+                        self.rgb[i] = self.shade(n, -d, prim.color, prim.finish);
                         self.id[i] = 0;
                     }
                 }
@@ -577,6 +647,7 @@ impl View {
         };
         let rho = self.cam.fx * MARKER_RADIUS / pc.z;
         let dist = pc.length();
+        let view_dir = -pc / dist;
         let (w, h) = (self.width as f64, self.height as f64);
         let x0 = (c.x - rho - 1.0).floor().clamp(0.0, w) as usize;
         let x1 = (c.x + rho + 2.0).floor().clamp(0.0, w) as usize;
@@ -629,7 +700,7 @@ impl View {
                     q
                 };
                 let n = DVec3::new(q.x, q.y, -(1.0 - q.length_squared()).max(0.0).sqrt());
-                let lit = self.shade(n, color);
+                let lit = self.shade(n, view_dir, color, Finish::Glossy);
                 let a = visible as f32 / (SS * SS) as f32;
                 let px = &mut self.rgb[i];
                 for ch in 0..3 {
@@ -651,6 +722,7 @@ impl View {
         prims.extend(world.iter().map(|p| Prim {
             shape: p.shape.to_camera(&self.cam),
             color: p.color,
+            finish: p.finish,
         }));
         for p in &prims {
             self.draw_prim(p);

@@ -485,7 +485,10 @@ fn original_presets_render_the_same_bytes() {
     for (name, _) in GOLDEN {
         let spec = preset(name).unwrap().with_size(320, 240);
         let mut r = Renderer::new(&spec);
-        let mut h = fnv(format!("{:?}", r.markers()).as_bytes(), 0xcbf2_9ce4_8422_2325);
+        let mut h = fnv(
+            format!("{:?}", r.markers()).as_bytes(),
+            0xcbf2_9ce4_8422_2325,
+        );
         for f in [0, 25, 47, 70, 89] {
             let (l, rt) = frames(&mut r, f);
             h = fnv(&l, fnv(&rt, h));
@@ -508,4 +511,85 @@ fn original_presets_render_the_same_bytes() {
         got.push((name, h));
     }
     assert_eq!(got, GOLDEN);
+}
+
+/// Writes PNGs of both views of some frames of a preset, for looking at a scene:
+/// `SNAP=room:0,60,120 SNAP_DIR=/tmp/snaps cargo test --lib scene::tests::snapshots -- --ignored`
+/// (`SNAP=shaded+side:0` style modifiers are not parsed; the preset is taken as it is).
+#[test]
+#[ignore]
+fn snapshots() {
+    let arg = std::env::var("SNAP").unwrap_or_else(|_| "tpose:0".into());
+    let dir =
+        PathBuf::from(std::env::var("SNAP_DIR").unwrap_or_else(|_| "/tmp/scene-snaps".into()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (name, list) = arg.split_once(':').unwrap();
+    let spec = preset(name).unwrap();
+    let mut r = Renderer::new(&spec);
+    for f in list.split(',').map(|f| f.parse::<usize>().unwrap()) {
+        let (l, rt) = frames(&mut r, f);
+        for (side, buf) in [("left", &l), ("right", &rt)] {
+            let frame = YuyvFrame::new_checked(&buf[..], spec.width, spec.height).unwrap();
+            let mut rgb = vec![0u8; crate::overlay::image::rgb_len(spec.width, spec.height)];
+            crate::overlay::image::yuyv_to_rgb(&frame, &mut rgb).unwrap();
+            let path = dir.join(format!("{name}-{side}-{f}.png"));
+            crate::overlay::image::write_png(&path, spec.width, spec.height, &rgb).unwrap();
+            eprintln!("wrote {}", path.display());
+        }
+    }
+}
+
+#[test]
+fn side_light_gives_every_ball_a_gradient_and_an_off_centre_highlight() {
+    let spec = preset("shaded").unwrap();
+    let mut r = Renderer::new(&spec);
+    let _ = frames(&mut r, 0);
+    let t = r.truth(0);
+    let w = spec.width as usize;
+    for (cam, v) in r.views.iter().enumerate() {
+        for (k, m) in t.iter().enumerate() {
+            let (c, rho) = if cam == 0 {
+                (m.left, m.left_radius)
+            } else {
+                (m.right, m.right_radius)
+            };
+            let luma = |p: raster::Rgb| 0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2];
+            let (mut best, mut at) = (0.0f32, DVec2::ZERO);
+            let mut halves = [(DVec3::ZERO, 0.0f64); 2];
+            for (i, &id) in v.id.iter().enumerate() {
+                if usize::from(id >> 5) != k + 1 || id & 31 != raster::SAMPLES {
+                    continue;
+                }
+                let d = DVec2::new((i % w) as f64, (i / w) as f64) - c;
+                let px = v.rgb[i];
+                if luma(px) > best {
+                    best = luma(px);
+                    at = d;
+                }
+                // Lit half: up and right of the centre (the image's y points down).
+                let h = &mut halves[usize::from(d.x - d.y > 0.0)];
+                *h = (h.0 + DVec3::from(px.map(f64::from)), h.1 + 1.0);
+            }
+            let [dark, lit] = halves.map(|(sum, n)| sum / n);
+            let l = |c: DVec3| 0.299 * c.x + 0.587 * c.y + 0.114 * c.z;
+            assert!(
+                l(dark) < 0.7 * l(lit),
+                "cam {cam} {}: dark half {dark} not clearly darker than {lit}",
+                m.name
+            );
+            // The highlight: white-ish, and well off the projected centre, up and right.
+            assert!(best > 200.0, "cam {cam} {}: brightest {best}", m.name);
+            assert!(
+                at.length() > 0.25 * rho && at.x > 0.0 && at.y < 0.0,
+                "cam {cam} {}: highlight at {at} (radius {rho})",
+                m.name
+            );
+            // The dark side keeps the marker's hue.
+            let hue = |c: DVec3| crate::color::rgb_to_hsv(c.to_array().map(|x| x as u8)).0;
+            let base = [SHOULDER_COLOR, ELBOW_COLOR, HAND_COLOR][k % 3];
+            let want = crate::color::rgb_to_hsv(base).0;
+            let d = crate::color::hue_diff(hue(dark), want);
+            assert!(d < 1536 / 36, "cam {cam} {}: dark hue off by {d}", m.name);
+        }
+    }
 }
