@@ -42,6 +42,7 @@
 
 mod motion;
 mod raster;
+mod room;
 pub mod yuyv;
 
 use std::fmt::Write as _;
@@ -53,6 +54,7 @@ use glam::{DMat3, DVec2, DVec3};
 use crate::pose::ARM_MARKERS;
 use crate::stereo::{Camera, StereoCalibration};
 pub use motion::{ArmAngles, Motion, FOREARM, MARKER_RADIUS, NOMINAL_FPS, UPPER_ARM};
+pub use room::{RoomObjects, MUG_PINK, POSTER_PINK, YELLOW_GREEN};
 
 /// The preset names, for [`preset`].
 pub const PRESETS: &[&str] = &["tpose", "arms", "swing", "cross", "occlusion", "shaded"];
@@ -95,6 +97,8 @@ pub struct SceneSpec {
     pub decoy: bool,
     /// Where the light comes from.
     pub lighting: Lighting,
+    /// Furniture, marker-coloured distractors, the pole.
+    pub room: RoomObjects,
     pub motion: Motion,
 }
 
@@ -136,6 +140,7 @@ pub fn preset(name: &str) -> Option<SceneSpec> {
         clutter: true,
         decoy: false,
         lighting: Lighting::Front,
+        room: RoomObjects::default(),
         motion,
     };
     Some(match name {
@@ -145,6 +150,13 @@ pub fn preset(name: &str) -> Option<SceneSpec> {
         "cross" => base(Motion::Cross, 130, 2.0, 1),
         "occlusion" => base(Motion::Occlusion, 90, 2.0, 1),
         "shaded" => base(Motion::TPose, 30, 0.0, 1).with_lighting(Lighting::Side),
+        "room" => base(Motion::Arms, 140, 4.0, 3)
+            .with_lighting(Lighting::Side)
+            .with_room(RoomObjects {
+                furniture: true,
+                distractors: true,
+                pole: true,
+            }),
         _ => return None,
     })
 }
@@ -195,6 +207,10 @@ impl SceneSpec {
     }
     pub fn with_lighting(mut self, lighting: Lighting) -> Self {
         self.lighting = lighting;
+        self
+    }
+    pub fn with_room(mut self, room: RoomObjects) -> Self {
+        self.room = room;
         self
     }
     /// No noise, no blur.
@@ -267,6 +283,8 @@ pub struct Renderer {
     calibration: StereoCalibration,
     views: [raster::View; 2],
     world: Vec<raster::Prim>,
+    /// The room's static objects (world coordinates), drawn into the backgrounds.
+    statics: Vec<raster::Prim>,
     colors: [raster::Rgb; 6],
     markers: Vec<(String, [u8; 3])>,
     noise: Option<yuyv::Noise>,
@@ -294,23 +312,20 @@ impl Renderer {
         let colors = base.map(|c| c.map(f32::from));
         let decoy = spec.decoy.then_some(colors[0]);
         let blur = spec.blur_subframes > 1;
-        let light = spec.lighting.light();
-        let view = |cam| {
-            raster::View::new(
-                cam,
-                spec.width,
-                spec.height,
-                spec.clutter,
-                decoy,
-                blur,
-                light,
-            )
+        let statics = room::room_prims(spec.room, SHOULDER_COLOR, HAND_COLOR, MARKER_RADIUS);
+        let setting = raster::Setting {
+            clutter: spec.clutter,
+            decoy,
+            light: spec.lighting.light(),
+            statics: &statics,
         };
+        let view = |cam| raster::View::new(cam, spec.width, spec.height, blur, &setting);
         let mut r = Renderer {
             spec: spec.clone(),
             calibration,
             views: [view(calibration.left), view(calibration.right)],
             world: Vec::with_capacity(16),
+            statics,
             colors,
             markers: Vec::new(),
             noise: (spec.noise > 0.0).then(|| yuyv::Noise::new(spec.noise)),
@@ -375,6 +390,7 @@ impl Renderer {
         let pose = motion::pose_at(self.spec.motion, self.spec.motion_time(frame, 0, 1));
         let mut world = Vec::new();
         raster::world_prims(&pose, &mut world);
+        world.extend_from_slice(&self.statics);
         let (w, h) = (self.spec.width, self.spec.height);
         let cams = [self.calibration.left, self.calibration.right];
         ARM_MARKERS

@@ -447,16 +447,23 @@ pub struct View {
     dirty: [usize; 4],
 }
 
+/// What a view shows besides the figure: the wall's clutter, the decoy patch, the light and
+/// the room's static objects (world coordinates).
+pub struct Setting<'a> {
+    pub clutter: bool,
+    pub decoy: Option<Rgb>,
+    pub light: Light,
+    pub statics: &'a [Prim],
+}
+
 impl View {
-    pub fn new(
-        cam: Camera,
-        width: u32,
-        height: u32,
-        clutter: bool,
-        decoy: Option<Rgb>,
-        blur: bool,
-        light: Light,
-    ) -> View {
+    pub fn new(cam: Camera, width: u32, height: u32, blur: bool, setting: &Setting) -> View {
+        let Setting {
+            clutter,
+            decoy,
+            light,
+            statics,
+        } = *setting;
         let (w, h) = (width as usize, height as usize);
         let n = w * h;
         let mut rays = Vec::with_capacity(n);
@@ -473,7 +480,7 @@ impl View {
                 bg_depth.push(t);
             }
         }
-        View {
+        let mut view = View {
             cam,
             width: w,
             height: h,
@@ -488,7 +495,83 @@ impl View {
             acc: if blur { vec![[0.0; 3]; n] } else { Vec::new() },
             prims: Vec::with_capacity(16),
             dirty: [0; 4],
+        };
+        if !statics.is_empty() {
+            view.bake(statics, clutter, decoy);
         }
+        view
+    }
+
+    /// Draws the room's static objects (world coordinates) into the background, shaded,
+    /// with 4x4-supersampled edges where a pixel's neighbours show another object.
+    #[allow(clippy::needless_range_loop)] // four per-pixel buffers indexed together
+    fn bake(&mut self, statics: &[Prim], clutter: bool, decoy: Option<Rgb>) {
+        let prims: Vec<Prim> = statics
+            .iter()
+            .map(|p| Prim {
+                shape: p.shape.to_camera(&self.cam),
+                ..*p
+            })
+            .collect();
+        let n = self.width * self.height;
+        let mut which = vec![0u16; n];
+        for (k, prim) in prims.iter().enumerate() {
+            let Some([x0, y0, x1, y1]) = self.shape_box(&prim.shape) else {
+                continue;
+            };
+            for y in y0..y1 {
+                for i in y * self.width + x0..y * self.width + x1 {
+                    let d = DVec3::from(self.rays[i].map(f64::from));
+                    if let Some(t) = prim.shape.hit(d) {
+                        if (t as f32) < self.bg_depth[i] {
+                            self.bg_depth[i] = t as f32;
+                            let nrm = prim.shape.normal(d * t);
+                            self.bg[i] = self.shade(nrm, -d, prim.color, prim.finish);
+                            which[i] = k as u16 + 1;
+                        }
+                    }
+                }
+            }
+        }
+        // Edges: the mean of 16 sub-pixel rays, each through the wall/floor and the objects.
+        let origin = self.cam.centre();
+        let to_world = self.cam.rotation.transpose();
+        let (w, h) = (self.width, self.height);
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let edge = (x > 0 && which[i - 1] != which[i])
+                    || (x + 1 < w && which[i + 1] != which[i])
+                    || (y > 0 && which[i - w] != which[i])
+                    || (y + 1 < h && which[i + w] != which[i]);
+                if !edge {
+                    continue;
+                }
+                let mut sum = [0.0f32; 3];
+                for sy in 0..SS {
+                    for sx in 0..SS {
+                        let u = x as f64 + (sx as f64 + 0.5) / SS as f64 - 0.5;
+                        let v = y as f64 + (sy as f64 + 0.5) / SS as f64 - 0.5;
+                        let d = ray(&self.cam, u, v);
+                        let (mut c, t_bg) = background(origin, to_world * d, clutter, decoy);
+                        let mut best = f64::from(t_bg);
+                        for prim in &prims {
+                            if let Some(t) = prim.shape.hit(d).filter(|&t| t < best) {
+                                best = t;
+                                let nrm = prim.shape.normal(d * t);
+                                c = self.shade(nrm, -d, prim.color, prim.finish);
+                            }
+                        }
+                        for ch in 0..3 {
+                            sum[ch] += c[ch];
+                        }
+                    }
+                }
+                self.bg[i] = sum.map(|v| v / (SS * SS) as f32);
+            }
+        }
+        self.rgb.copy_from_slice(&self.bg);
+        self.depth.copy_from_slice(&self.bg_depth);
     }
 
     fn mark(&mut self, [x0, y0, x1, y1]: [usize; 4]) {
@@ -530,15 +613,16 @@ impl View {
         c.map(|x| x * k + white)
     }
 
-    /// Pixel rectangle `(x0, y0, x1, y1)` (exclusive ends) holding the projection of the
-    /// camera-frame sphere `(c, r)`, with a 3 px margin; `None` if wholly behind.
-    fn pixel_box(&self, c: DVec3, r: f64) -> Option<[usize; 4]> {
-        let (w, h) = (self.width, self.height);
+    /// Pixel bounds `[u0, v0, u1, v1]` (not clipped to the image) of the projection of the
+    /// camera-frame sphere `(c, r)`, with a 3 px margin (4 at the far ends); unbounded if it
+    /// reaches the near plane, `None` if wholly behind it.
+    fn sphere_bounds(&self, c: DVec3, r: f64) -> Option<[f64; 4]> {
         if c.z + r <= NEAR {
             return None;
         }
         if c.z - r <= NEAR {
-            return Some([0, 0, w, h]);
+            let inf = f64::INFINITY;
+            return Some([-inf, -inf, inf, inf]);
         }
         let (zn, zf) = (c.z - r, c.z + r);
         let lo = |v: f64| v / if v < 0.0 { zn } else { zf };
@@ -575,21 +659,15 @@ impl View {
             add(x0, 0.0);
             add(x1, 0.0);
         }
-        let clampx = |v: f64| (v.max(0.0) as usize).min(w);
-        let clampy = |v: f64| (v.max(0.0) as usize).min(h);
-        let b = [
-            clampx(u0 - 3.0),
-            clampy(v0 - 3.0),
-            clampx(u1 + 4.0),
-            clampy(v1 + 4.0),
-        ];
-        (b[0] < b[2] && b[1] < b[3]).then_some(b)
+        Some([u0 - 3.0, v0 - 3.0, u1 + 4.0, v1 + 4.0])
     }
 
-    /// Pixel rectangle holding a shape's projection: the union of the boxes of the spheres
-    /// (or points) whose convex hull it is.
+    /// Pixel rectangle `(x0, y0, x1, y1)` (exclusive ends) holding a shape's projection:
+    /// the union of the bounds of the spheres (or points) whose convex hull it is, clipped
+    /// to the image; `None` if it misses the image. (The union is taken before clipping, so
+    /// a limb whose far end leaves the image is still drawn to the image's edge.)
     fn shape_box(&self, shape: &Shape) -> Option<[usize; 4]> {
-        let union = |a: Option<[usize; 4]>, b: Option<[usize; 4]>| match (a, b) {
+        let union = |a: Option<[f64; 4]>, b: Option<[f64; 4]>| match (a, b) {
             (Some(a), Some(b)) => Some([
                 a[0].min(b[0]),
                 a[1].min(b[1]),
@@ -599,9 +677,9 @@ impl View {
             (a, None) => a,
             (None, b) => b,
         };
-        match *shape {
-            Shape::Sphere { c, r } => self.pixel_box(c, r),
-            Shape::Capsule { a, b, r } => union(self.pixel_box(a, r), self.pixel_box(b, r)),
+        let bounds = match *shape {
+            Shape::Sphere { c, r } => self.sphere_bounds(c, r),
+            Shape::Capsule { a, b, r } => union(self.sphere_bounds(a, r), self.sphere_bounds(b, r)),
             Shape::Cuboid { c, axes, half } => {
                 let mut bb = None;
                 for i in 0..8 {
@@ -611,11 +689,20 @@ impl View {
                         + axes[1] * (half.y * s(2))
                         + axes[2] * (half.z * s(4));
                     // 1 mm spheres: the corners, plus a margin for edges bowed by distortion.
-                    bb = union(bb, self.pixel_box(p, 0.001));
+                    bb = union(bb, self.sphere_bounds(p, 0.001));
                 }
                 bb
             }
-        }
+        }?;
+        let clampx = |v: f64| (v.max(0.0) as usize).min(self.width);
+        let clampy = |v: f64| (v.max(0.0) as usize).min(self.height);
+        let b = [
+            clampx(bounds[0]),
+            clampy(bounds[1]),
+            clampx(bounds[2]),
+            clampy(bounds[3]),
+        ];
+        (b[0] < b[2] && b[1] < b[3]).then_some(b)
     }
 
     fn draw_prim(&mut self, prim: &Prim) {

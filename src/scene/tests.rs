@@ -1,5 +1,6 @@
 use super::*;
 use crate::frame::YuyvFrame;
+use crate::scene::room;
 
 fn frames(r: &mut Renderer, f: usize) -> (Vec<u8>, Vec<u8>) {
     let len = crate::frame::frame_len(r.spec.width, r.spec.height);
@@ -467,16 +468,17 @@ fn fnv(bytes: &[u8], mut h: u64) -> u64 {
 }
 
 /// Fingerprints of the original five presets (both views of five frames at 320x240, their
-/// truth and the configured colours), taken before the harder scenes were added: every new
-/// spec field defaults to what these presets always rendered, so they must not move. The
+/// truth and the configured colours): every new spec field defaults to what these presets
+/// always rendered, so they must not move. (Taken after one deliberate fix: the legs, whose
+/// feet are below the image, used to be cut off at the knee.) The
 /// same values on x86 and under qemu for aarch64/armv7 is the cross-CPU determinism promise.
 /// A deliberate change to these scenes updates the values (the test prints the new ones).
 const GOLDEN: [(&str, u64); 5] = [
-    ("tpose", 0x9756_4ac8_bcaf_41ae),
-    ("arms", 0xfa99_3fa7_d1c4_bb2c),
-    ("swing", 0xb616_9bdb_4499_436d),
-    ("cross", 0xf522_405b_3625_a524),
-    ("occlusion", 0x5a25_cbb7_6a6d_5f21),
+    ("tpose", 0x5ae2_52b6_ae26_053c),
+    ("arms", 0x2fdc_bf34_bca5_e3f3),
+    ("swing", 0x8eb8_b25f_7cf3_f0ea),
+    ("cross", 0x435a_12b6_69bb_5aef),
+    ("occlusion", 0xcf23_139f_35f7_6255),
 ];
 
 #[test]
@@ -592,4 +594,55 @@ fn side_light_gives_every_ball_a_gradient_and_an_off_centre_highlight() {
             assert!(d < 1536 / 36, "cam {cam} {}: dark hue off by {d}", m.name);
         }
     }
+}
+
+#[test]
+fn room_objects_stand_in_both_views_and_hide_what_is_behind_them() {
+    let all = RoomObjects {
+        furniture: true,
+        distractors: true,
+        pole: true,
+    };
+    let spec = preset("arms")
+        .unwrap()
+        .clean()
+        .with_size(320, 240)
+        .with_lighting(Lighting::Side)
+        .with_room(all);
+    let mut r = Renderer::new(&spec);
+    let _ = frames(&mut r, 0);
+    let cal = r.calibration();
+    let w = spec.width as usize;
+    // The centre of each distractor shows its own hue in both cameras.
+    for (what, centre, color) in [
+        ("ball", room::BALL, HAND_COLOR),
+        ("green ball", room::GREEN_BALL.0, YELLOW_GREEN),
+        ("cushion", DVec3::new(0.87, 0.78, -0.69), HAND_COLOR),
+        ("poster", DVec3::new(-0.65, 1.58, -0.991), POSTER_PINK),
+        ("rug", DVec3::new(-0.85, 0.008, -0.9), SHOULDER_COLOR),
+    ] {
+        for (cam, v) in [cal.left, cal.right].iter().zip(&r.views) {
+            let p = cam.project(centre).unwrap();
+            let i = p.y.round() as usize * w + p.x.round() as usize;
+            let hue = |c: [f32; 3]| crate::color::rgb_to_hsv(c.map(yuyv::quantise)).0;
+            let d = crate::color::hue_diff(hue(v.rgb[i]), crate::color::rgb_to_hsv(color).0);
+            assert!(d < 1536 / 36, "{what} at {p}: {:?}", v.rgb[i]);
+        }
+    }
+    // In `arms` frames ~105-115 the left arm is down and bent: the pole hides the left elbow
+    // from the right camera only (truth counts it); without the room nothing hides it.
+    let elbow = ARM_MARKERS.iter().position(|&n| n == "l_elbow").unwrap();
+    let one_view: Vec<usize> = (90..130)
+        .filter(|&f| {
+            let t = r.truth(f)[elbow];
+            t.right_visible < 0.2 && t.left_visible > 0.9
+        })
+        .collect();
+    assert!(
+        one_view.len() >= 2,
+        "pole hides the elbow in one view in {one_view:?}"
+    );
+    let bare =
+        Renderer::new(&spec.clone().with_room(RoomObjects::default())).truth(one_view[0])[elbow];
+    assert_eq!((bare.left_visible, bare.right_visible), (1.0, 1.0));
 }
