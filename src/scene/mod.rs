@@ -33,8 +33,10 @@
 //! | `cross`     | 130    | 2.0   | 1    | hands come in front of the body (20..50), then move vertically in opposite directions 0.068 m apart, passing every 20 frames (60, 80, ...) about 18 px apart (1.1 diameters, a ~2 px gap); forearms never cross |
 //! | `occlusion` | 90     | 2.0   | 1    | a board slides in front of the right hand (20..34), parks, slides out (41..55); the hand is wholly hidden in both cameras in frames 33..=42 |
 //! | `shaded`    | 30     | 0     | 1    | static T-pose under the side light ([`Lighting::Side`]): every ball has a shading gradient and a highlight off its centre; otherwise clean (the target for an unbiased centre) |
+//! | `room`      | 140    | 4.0   | 3    | `arms` in a furnished room ([`RoomObjects`]: sofa, table, cabinet, shelf, stand; a crimson rug, a pink poster, a blue cushion, a blue ball of a hand marker's colour and size at hand height beside the right hand, a pink mug, a yellow-green ball), side light, webcam response ([`Response::WEBCAMS`]: +-10 % brightness and +-5 % white-balance drift, 35 % vignetting, per-camera colour gains) |
 //!
-//! The first five are lit from near the cameras ([`Lighting::Front`]).
+//! The first five are lit from near the cameras ([`Lighting::Front`]) by ideal cameras
+//! ([`Response::IDEAL`]) in an empty room.
 //!
 //! Determinism: the same spec gives the same bytes on every CPU. Only IEEE `+ - * / sqrt`,
 //! `floor` and a polynomial sine are used, the noise is PCG32 seeded per frame and camera,
@@ -57,7 +59,7 @@ pub use motion::{ArmAngles, Motion, FOREARM, MARKER_RADIUS, NOMINAL_FPS, UPPER_A
 pub use room::{RoomObjects, MUG_PINK, POSTER_PINK, YELLOW_GREEN};
 
 /// The preset names, for [`preset`].
-pub const PRESETS: &[&str] = &["tpose", "arms", "swing", "cross", "occlusion", "shaded"];
+pub const PRESETS: &[&str] = &["tpose", "arms", "swing", "cross", "occlusion", "shaded", "room"];
 
 /// Shoulder markers: crimson, hue about 338 degrees (near the 0/360 wrap on purpose).
 pub const SHOULDER_COLOR: [u8; 3] = [0xd0, 0x30, 0x6a];
@@ -99,7 +101,87 @@ pub struct SceneSpec {
     pub lighting: Lighting,
     /// Furniture, marker-coloured distractors, the pole.
     pub room: RoomObjects,
+    /// What the two webcams do to the light: drift, vignetting, colour response.
+    pub response: Response,
     pub motion: Motion,
+}
+
+/// What the two webcams do to the light, applied to every pixel before the sensor noise:
+/// `rgb * (vignette(pixel) * gain[ch])` with
+/// `gain[ch] = gains[camera][ch] * brightness(t) * white_balance[ch](t)`.
+///
+/// The drifts are slow and smooth (a sum of three sines of periods 7.3, 4.1 and 2.3 s with
+/// weights 0.5, 0.3, 0.2, phases different per camera and channel), so each camera's
+/// brightness and its red and blue gains (against green) wander independently within
+/// the amplitude, by at most ~0.4 % of it per frame at 30 fps.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Response {
+    /// Brightness drift amplitude (0.10: within +-10 %).
+    pub brightness_drift: f64,
+    /// White-balance drift amplitude of red and of blue (0.05: within +-5 %).
+    pub white_balance_drift: f64,
+    /// Light lost in the image corners, falling with the squared distance from the image
+    /// centre (0.35: the corners get 65 %, the middle of the long edge 87 %).
+    pub vignetting: f64,
+    /// Per-channel (R, G, B) gains of the left and the right camera.
+    pub gains: [[f64; 3]; 2],
+}
+
+impl Response {
+    /// Ideal cameras: none of it (the original presets).
+    pub const IDEAL: Response = Response {
+        brightness_drift: 0.0,
+        white_balance_drift: 0.0,
+        vignetting: 0.0,
+        gains: [[1.0; 3]; 2],
+    };
+    /// Two cheap webcams: +-10 % brightness and +-5 % white-balance drift, 35 % vignetting,
+    /// the left camera a little warmer and the right a little cooler (gains of 3-4 %).
+    pub const WEBCAMS: Response = Response {
+        brightness_drift: 0.10,
+        white_balance_drift: 0.05,
+        vignetting: 0.35,
+        gains: [[1.03, 1.0, 0.96], [0.97, 1.01, 1.04]],
+    };
+
+    fn is_ideal(&self) -> bool {
+        *self == Response::IDEAL
+    }
+
+    /// Camera `c`'s channel gains at `seconds` after the first frame.
+    fn gains_at(&self, c: usize, seconds: f64) -> [f32; 3] {
+        let drift = |salt: usize| {
+            let phase = salt as f64 * 2.399_963; // the golden angle: well spread
+            let s = |period: f64, k: f64| {
+                motion::sin_cos(std::f64::consts::TAU * seconds / period + phase * k).0
+            };
+            0.5 * s(7.3, 1.0) + 0.3 * s(4.1, 2.0) + 0.2 * s(2.3, 3.0)
+        };
+        let b = 1.0 + self.brightness_drift * drift(3 * c);
+        let wb = [
+            1.0 + self.white_balance_drift * drift(3 * c + 1),
+            1.0,
+            1.0 + self.white_balance_drift * drift(3 * c + 2),
+        ];
+        std::array::from_fn(|ch| (self.gains[c][ch] * b * wb[ch]) as f32)
+    }
+
+    /// Per-pixel vignetting gains of a `width x height` image (empty if none).
+    fn vignette(&self, width: u32, height: u32) -> Vec<f32> {
+        if self.vignetting == 0.0 {
+            return Vec::new();
+        }
+        let (cx, cy) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
+        let corner2 = cx * cx + cy * cy;
+        let mut v = Vec::with_capacity(width as usize * height as usize);
+        for y in 0..height {
+            for x in 0..width {
+                let (dx, dy) = (f64::from(x) + 0.5 - cx, f64::from(y) + 0.5 - cy);
+                v.push((1.0 - self.vignetting * (dx * dx + dy * dy) / corner2) as f32);
+            }
+        }
+        v
+    }
 }
 
 /// Where the scene's light comes from.
@@ -141,6 +223,7 @@ pub fn preset(name: &str) -> Option<SceneSpec> {
         decoy: false,
         lighting: Lighting::Front,
         room: RoomObjects::default(),
+        response: Response::IDEAL,
         motion,
     };
     Some(match name {
@@ -152,10 +235,11 @@ pub fn preset(name: &str) -> Option<SceneSpec> {
         "shaded" => base(Motion::TPose, 30, 0.0, 1).with_lighting(Lighting::Side),
         "room" => base(Motion::Arms, 140, 4.0, 3)
             .with_lighting(Lighting::Side)
+            .with_response(Response::WEBCAMS)
             .with_room(RoomObjects {
                 furniture: true,
                 distractors: true,
-                pole: true,
+                pole: false,
             }),
         _ => return None,
     })
@@ -211,6 +295,10 @@ impl SceneSpec {
     }
     pub fn with_room(mut self, room: RoomObjects) -> Self {
         self.room = room;
+        self
+    }
+    pub fn with_response(mut self, response: Response) -> Self {
+        self.response = response;
         self
     }
     /// No noise, no blur.
@@ -288,6 +376,8 @@ pub struct Renderer {
     colors: [raster::Rgb; 6],
     markers: Vec<(String, [u8; 3])>,
     noise: Option<yuyv::Noise>,
+    /// Per-pixel vignetting gains (empty: none); the same for both cameras.
+    vignette: Vec<f32>,
 }
 
 impl Renderer {
@@ -329,6 +419,7 @@ impl Renderer {
             colors,
             markers: Vec::new(),
             noise: (spec.noise > 0.0).then(|| yuyv::Noise::new(spec.noise)),
+            vignette: spec.response.vignette(spec.width, spec.height),
         };
         // What a user would pick: the median of the wholly visible pixels of the markers of
         // that colour in a noise-free frame 0 (both cameras), per channel. Markers of one
@@ -337,10 +428,13 @@ impl Renderer {
         let pose = motion::pose_at(spec.motion, spec.motion_time(0, 0, 1));
         raster::world_prims(&pose, &mut r.world);
         let mut samples: [Vec<[u8; 3]>; 6] = Default::default();
-        for v in &mut r.views {
+        for c in 0..2 {
+            let grade = grade(spec, &r.vignette, c, 0);
+            let v = &mut r.views[c];
             v.draw(&r.world, &pose, &r.colors);
-            for (px, &id) in v.rgb.iter().zip(&v.id) {
+            for (i, (px, &id)) in v.rgb.iter().zip(&v.id).enumerate() {
                 if id & 31 == raster::SAMPLES {
+                    let px = grade.map_or(*px, |g| g.apply(i, *px));
                     samples[usize::from(id >> 5) - 1].push(px.map(yuyv::quantise));
                 }
             }
@@ -456,8 +550,23 @@ impl Renderer {
                 c as u64,
             );
         }
-        yuyv::to_yuyv(img, self.noise.as_mut(), out);
+        let grade = grade(&self.spec, &self.vignette, c, frame);
+        yuyv::to_yuyv(img, grade.as_ref(), self.noise.as_mut(), out);
     }
+}
+
+/// Camera `c`'s grading of `frame` (`None` for ideal cameras).
+fn grade<'a>(
+    spec: &SceneSpec,
+    vignette: &'a [f32],
+    c: usize,
+    frame: usize,
+) -> Option<yuyv::Grade<'a>> {
+    let seconds = frame as f64 / f64::from(spec.fps.max(1));
+    (!spec.response.is_ideal()).then(|| yuyv::Grade {
+        vignette,
+        gains: spec.response.gains_at(c, seconds),
+    })
 }
 
 fn hex(c: [u8; 3]) -> String {

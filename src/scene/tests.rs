@@ -370,14 +370,14 @@ fn diag() {
         for _ in 0..n {
             for v in &r.views {
                 noise.reseed(1, 1);
-                yuyv::to_yuyv(&v.rgb, Some(&mut noise), &mut out);
+                yuyv::to_yuyv(&v.rgb, None, Some(&mut noise), &mut out);
             }
         }
         let conv_ms = t2.elapsed().as_secs_f64() * 1000.0 / n as f64;
         let t3 = std::time::Instant::now();
         for _ in 0..n {
             for v in &r.views {
-                yuyv::to_yuyv(&v.rgb, None, &mut out);
+                yuyv::to_yuyv(&v.rgb, None, None, &mut out);
             }
         }
         let plain_ms = t3.elapsed().as_secs_f64() * 1000.0 / n as f64;
@@ -645,4 +645,65 @@ fn room_objects_stand_in_both_views_and_hide_what_is_behind_them() {
     let bare =
         Renderer::new(&spec.clone().with_room(RoomObjects::default())).truth(one_view[0])[elbow];
     assert_eq!((bare.left_visible, bare.right_visible), (1.0, 1.0));
+}
+
+#[test]
+fn webcam_response_drifts_slowly_within_its_bounds_and_differs_per_camera() {
+    let r = Response::WEBCAMS;
+    let fps = 30.0;
+    let mut prev: Option<[[f64; 3]; 2]> = None;
+    let (mut b_span, mut wb_span, mut apart) = ([0.0f64; 2], [0.0f64; 2], 0.0f64);
+    for f in 0..(20.0 * fps) as usize {
+        let g: [[f64; 3]; 2] = std::array::from_fn(|c| {
+            let raw = r.gains_at(c, f as f64 / fps);
+            std::array::from_fn(|ch| f64::from(raw[ch]) / r.gains[c][ch])
+        });
+        for c in 0..2 {
+            // Green carries the brightness alone; red and blue also their white balance.
+            let b = g[c][1];
+            assert!((b - 1.0).abs() <= 0.1 + 1e-6, "{f} {c} {b}");
+            b_span[c] = b_span[c].max((b - 1.0).abs());
+            for ch in [0, 2] {
+                let wb = g[c][ch] / b;
+                assert!((wb - 1.0).abs() <= 0.05 + 1e-6, "{f} {c} {wb}");
+                wb_span[c] = wb_span[c].max((wb - 1.0).abs());
+            }
+            if let Some(p) = prev {
+                for ch in 0..3 {
+                    let step = (g[c][ch] - p[c][ch]).abs();
+                    assert!(step < 0.006, "frame {f} camera {c}: jump {step}");
+                }
+            }
+        }
+        apart = apart.max((g[0][1] - g[1][1]).abs());
+        prev = Some(g);
+    }
+    // It really drifts (most of the amplitude within 20 s), and not in step.
+    for c in 0..2 {
+        assert!(
+            b_span[c] > 0.06 && wb_span[c] > 0.03,
+            "{b_span:?} {wb_span:?}"
+        );
+    }
+    assert!(apart > 0.05, "cameras drift alike: {apart}");
+}
+
+#[test]
+fn vignetting_darkens_the_corners() {
+    let spec = preset("tpose").unwrap().with_size(160, 120);
+    let graded = spec.clone().with_response(Response {
+        vignetting: 0.35,
+        ..Response::IDEAL
+    });
+    let luma = |s: &SceneSpec, x: i32, y: i32| {
+        let (l, _) = frames(&mut Renderer::new(s), 0);
+        let f = YuyvFrame::new_checked(&l[..], s.width, s.height).unwrap();
+        f64::from(f.ycbcr(x, y).unwrap()[0]) - 16.0
+    };
+    // Top-left corner pixel: sqrt(79.5^2 + 59.5^2) / 100 of the corner radius.
+    let corner = luma(&graded, 0, 0) / luma(&spec, 0, 0);
+    let want = 1.0 - 0.35 * (79.5f64 * 79.5 + 59.5 * 59.5) / (80.0 * 80.0 + 60.0 * 60.0);
+    assert!((corner - want).abs() < 0.02, "{corner} vs {want}");
+    let centre = luma(&graded, 80, 20) / luma(&spec, 80, 20);
+    assert!(centre > 0.9, "{centre}");
 }

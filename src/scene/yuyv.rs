@@ -118,19 +118,53 @@ impl Noise {
     }
 }
 
-/// Converts a float sRGB image (row-major, even width) to YUYV, adding `noise` if given.
-pub fn to_yuyv(img: &[[f32; 3]], noise: Option<&mut Noise>, out: &mut [u8]) {
+/// What the camera does to the light before the sensor noise: a gain per pixel (vignetting;
+/// empty = none) times a gain per channel (colour response, brightness and white balance).
+#[derive(Clone, Copy, Debug)]
+pub struct Grade<'a> {
+    pub vignette: &'a [f32],
+    pub gains: [f32; 3],
+}
+
+impl Grade<'_> {
+    /// `px` of pixel `i`, graded: `px[ch] * (vignette[i] * gains[ch])`.
+    #[inline]
+    pub fn apply(&self, i: usize, px: [f32; 3]) -> [f32; 3] {
+        let v = self.vignette.get(i).copied().unwrap_or(1.0);
+        [
+            px[0] * (v * self.gains[0]),
+            px[1] * (v * self.gains[1]),
+            px[2] * (v * self.gains[2]),
+        ]
+    }
+}
+
+/// Converts a float sRGB image (row-major, even width) to YUYV, graded by `grade` and
+/// with `noise` added if given.
+pub fn to_yuyv(img: &[[f32; 3]], grade: Option<&Grade>, noise: Option<&mut Noise>, out: &mut [u8]) {
     let pairs = img.chunks_exact(2).zip(out.chunks_exact_mut(4));
-    match noise {
-        Some(n) => {
+    match (grade, noise) {
+        (None, Some(n)) => {
             for (px, o) in pairs {
                 let (a, b) = n.pair(px[0], px[1]);
                 o.copy_from_slice(&yuyv_pair(a, b));
             }
         }
-        None => {
+        (None, None) => {
             for (px, o) in pairs {
                 o.copy_from_slice(&yuyv_pair(px[0].map(quantise), px[1].map(quantise)));
+            }
+        }
+        (Some(g), Some(n)) => {
+            for (k, (px, o)) in pairs.enumerate() {
+                let (a, b) = n.pair(g.apply(2 * k, px[0]), g.apply(2 * k + 1, px[1]));
+                o.copy_from_slice(&yuyv_pair(a, b));
+            }
+        }
+        (Some(g), None) => {
+            for (k, (px, o)) in pairs.enumerate() {
+                let (a, b) = (g.apply(2 * k, px[0]), g.apply(2 * k + 1, px[1]));
+                o.copy_from_slice(&yuyv_pair(a.map(quantise), b.map(quantise)));
             }
         }
     }
@@ -166,7 +200,7 @@ mod tests {
             [254.6, 0.4, -3.0],
             [300.0, 0.0, 0.0],
         ];
-        to_yuyv(&img, None, &mut out);
+        to_yuyv(&img, None, None, &mut out);
         assert_eq!(&out[..4], &yuyv_pair([255; 3], [0; 3]));
         assert_eq!(&out[4..], &[81, 90, 81, 240]);
     }
