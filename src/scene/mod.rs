@@ -45,6 +45,7 @@
 mod motion;
 mod raster;
 mod room;
+pub mod score;
 pub mod yuyv;
 
 use std::fmt::Write as _;
@@ -59,7 +60,15 @@ pub use motion::{ArmAngles, Motion, FOREARM, MARKER_RADIUS, NOMINAL_FPS, UPPER_A
 pub use room::{RoomObjects, MUG_PINK, POSTER_PINK, YELLOW_GREEN};
 
 /// The preset names, for [`preset`].
-pub const PRESETS: &[&str] = &["tpose", "arms", "swing", "cross", "occlusion", "shaded", "room"];
+pub const PRESETS: &[&str] = &[
+    "tpose",
+    "arms",
+    "swing",
+    "cross",
+    "occlusion",
+    "shaded",
+    "room",
+];
 
 /// Shoulder markers: crimson, hue about 338 degrees (near the 0/360 wrap on purpose).
 pub const SHOULDER_COLOR: [u8; 3] = [0xd0, 0x30, 0x6a];
