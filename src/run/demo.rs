@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use glam::DVec2;
 
 use crate::pose::{JointAngles, ARM_MARKERS, JOINT_NAMES};
+use crate::scene::score::{Reported, Scorer};
 use crate::scene::{self, Renderer, SceneSpec};
 
 use super::bench::median;
@@ -37,7 +38,8 @@ pub fn render(spec: &SceneSpec, dir: &Path) -> Result<PathBuf, Error> {
 
 /// Renders the scene, tracks it exactly as `track` would (writing trace.csv and
 /// angles.csv beside the dumps), and prints per-marker and per-joint errors against the
-/// ground truth.
+/// ground truth, then the [`scene::score`] of the run (lost, false and confidently wrong
+/// answers, swaps, re-acquisition).
 pub fn demo(spec: &SceneSpec, dir: &Path, out: &mut dyn Write) -> Result<(), Error> {
     let _ = writeln!(
         out,
@@ -66,10 +68,28 @@ pub fn demo(spec: &SceneSpec, dir: &Path, out: &mut dyn Write) -> Result<(), Err
     let mut e3: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
     let mut ea: Vec<Vec<f64>> = vec![Vec::new(); JOINT_NAMES.len()];
     let mut rows: Vec<(u64, JointAngles, JointAngles)> = Vec::new();
+    let mut scorer = Scorer::new(renderer.markers(), spec.width, spec.height);
+    let mut reported = Vec::with_capacity(ARM_MARKERS.len());
     let mut f = 0usize;
     while run.step()? {
         let truth = renderer.truth(f);
         let frame = run.output();
+        reported.clear();
+        reported.extend(truth.iter().map(|t| {
+            names
+                .iter()
+                .position(|n| n == t.name)
+                .map_or(Reported::default(), |i| {
+                    let m = &frame.markers[i];
+                    let px = |p: Option<crate::track::Point>| p.map(|p| DVec2::new(p.u(), p.v()));
+                    Reported {
+                        left: px(m.left.position),
+                        right: px(m.right.position),
+                        world: m.world,
+                    }
+                })
+        }));
+        scorer.push(&truth, &reported, &frame.angles);
         for (i, m) in frame.markers.iter().enumerate() {
             let Some(t) = truth.iter().find(|t| t.name == names[i]) else {
                 continue;
@@ -155,6 +175,12 @@ pub fn demo(spec: &SceneSpec, dir: &Path, out: &mut dyn Write) -> Result<(), Err
         "\nwrote {}, {} and the recording (config.toml, left.yuv, right.yuv, truth.csv)",
         dir.join("trace.csv").display(),
         dir.join("angles.csv").display()
+    );
+    let _ = writeln!(
+        out,
+        "\nscore against the ground truth (scene::score; px thresholds scaled to {} px wide):\n{}",
+        spec.width,
+        scorer.finish()
     );
     Ok(())
 }
