@@ -56,7 +56,9 @@ use glam::{DMat3, DVec2, DVec3};
 
 use crate::pose::ARM_MARKERS;
 use crate::stereo::{Camera, StereoCalibration};
-pub use motion::{ArmAngles, Motion, FOREARM, MARKER_RADIUS, NOMINAL_FPS, UPPER_ARM};
+pub use motion::{
+    ArmAngles, Body, Motion, Person, Placement, FOREARM, MARKER_RADIUS, NOMINAL_FPS, UPPER_ARM,
+};
 pub use room::{RoomObjects, MUG_PINK, POSTER_PINK, YELLOW_GREEN};
 
 /// The preset names, for [`preset`].
@@ -77,10 +79,54 @@ pub const ELBOW_COLOR: [u8; 3] = [0x28, 0xb4, 0x46];
 /// Hand markers: blue, hue about 227 degrees.
 pub const HAND_COLOR: [u8; 3] = [0x28, 0x50, 0xdc];
 
-/// Camera centres (world metres) and the point both look at.
-const LEFT_CAMERA: DVec3 = DVec3::new(-0.15, 1.3, 2.5);
-const RIGHT_CAMERA: DVec3 = DVec3::new(0.15, 1.3, 2.5);
-const LOOK_AT: DVec3 = DVec3::new(0.0, 1.3, 0.0);
+/// The two cameras' placement and lenses. [`Rig::DEFAULT`] is the rig of the original
+/// presets: 0.3 m apart at z = 2.5 m, 1.3 m high, both looking at (0, 1.3, 0).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rig {
+    /// Distance between the camera centres, metres (on X, centred on 0).
+    pub baseline: f64,
+    /// The cameras' distance in front of the person's standing place (their z), metres.
+    pub distance: f64,
+    /// Camera height, metres.
+    pub height: f64,
+    /// Height of the point the cameras look at, metres (equal to `height`: level).
+    pub aim_height: f64,
+    /// Toe-in: the cameras look at `(0, aim_height, distance - converge)`, so their
+    /// optical axes cross `converge` metres in front of the rig; `f64::INFINITY` gives
+    /// parallel cameras (looking at `(camera x, aim_height, 0)`).
+    pub converge: f64,
+    /// Focal lengths times this (1: 600 px left, 604 px right at 640 wide).
+    pub focal_scale: f64,
+}
+
+impl Rig {
+    pub const DEFAULT: Rig = Rig {
+        baseline: 0.3,
+        distance: 2.5,
+        height: 1.3,
+        aim_height: 1.3,
+        converge: 2.5,
+        focal_scale: 1.0,
+    };
+
+    /// The left (`x < 0`) or right camera's centre and the point it looks at.
+    fn placement(&self, left: bool) -> (DVec3, DVec3) {
+        let x = self.baseline / 2.0 * if left { -1.0 } else { 1.0 };
+        let centre = DVec3::new(x, self.height, self.distance);
+        let target = if self.converge.is_finite() {
+            DVec3::new(0.0, self.aim_height, self.distance - self.converge)
+        } else {
+            DVec3::new(x, self.aim_height, 0.0)
+        };
+        (centre, target)
+    }
+}
+
+impl Default for Rig {
+    fn default() -> Rig {
+        Rig::DEFAULT
+    }
+}
 
 /// What to render.
 #[derive(Clone, Debug, PartialEq)]
@@ -112,6 +158,12 @@ pub struct SceneSpec {
     pub room: RoomObjects,
     /// What the two webcams do to the light: drift, vignetting, colour response.
     pub response: Response,
+    /// The person, and how much their torso sways and turns.
+    pub body: Body,
+    /// Where the cameras are.
+    pub rig: Rig,
+    /// Radius of the marker spheres, metres.
+    pub marker_radius: f64,
     pub motion: Motion,
 }
 
@@ -233,6 +285,9 @@ pub fn preset(name: &str) -> Option<SceneSpec> {
         lighting: Lighting::Front,
         room: RoomObjects::default(),
         response: Response::IDEAL,
+        body: Body::default(),
+        rig: Rig::DEFAULT,
+        marker_radius: MARKER_RADIUS,
         motion,
     };
     Some(match name {
@@ -310,6 +365,30 @@ impl SceneSpec {
         self.response = response;
         self
     }
+    pub fn with_person(mut self, person: Person) -> Self {
+        self.body.person = person;
+        self
+    }
+    /// Torso sway amplitude (metres side to side, half that forward and back) and yaw
+    /// amplitude (degrees about the vertical axis), both slow and smooth; 0, 0 = still.
+    pub fn with_torso_motion(mut self, sway: f64, yaw_deg: f64) -> Self {
+        self.body.sway = sway;
+        self.body.yaw_deg = yaw_deg;
+        self
+    }
+    pub fn with_rig(mut self, rig: Rig) -> Self {
+        self.rig = rig;
+        self
+    }
+    pub fn with_marker_radius(mut self, metres: f64) -> Self {
+        self.marker_radius = metres;
+        self
+    }
+
+    /// The scene at time `f` (frames at [`NOMINAL_FPS`]).
+    fn pose_at(&self, f: f64) -> motion::Pose {
+        motion::pose_at(self.motion, f, &self.body)
+    }
     /// No noise, no blur.
     pub fn clean(self) -> Self {
         self.with_noise(0.0).with_blur(1)
@@ -340,8 +419,8 @@ pub struct MarkerTruth {
     pub right_radius: f64,
 }
 
-fn look_at(centre: DVec3, fx: f64, cx: f64, cy: f64, k1: f64) -> Camera {
-    let z = (LOOK_AT - centre).normalize();
+fn look_at((centre, target): (DVec3, DVec3), fx: f64, cx: f64, cy: f64, k1: f64) -> Camera {
+    let z = (target - centre).normalize();
     let x = z.cross(DVec3::Y).normalize();
     let y = z.cross(x);
     let rotation = DMat3::from_cols(x, y, z).transpose();
@@ -361,12 +440,19 @@ fn look_at(centre: DVec3, fx: f64, cx: f64, cy: f64, k1: f64) -> Camera {
 /// mixes the two up fails.
 fn rig(spec: &SceneSpec) -> StereoCalibration {
     let s = f64::from(spec.width) / 640.0;
+    let f = s * spec.rig.focal_scale;
     let (w, h) = (f64::from(spec.width), f64::from(spec.height));
     StereoCalibration {
-        left: look_at(LEFT_CAMERA, 600.0 * s, w / 2.0, h / 2.0, spec.distortion),
+        left: look_at(
+            spec.rig.placement(true),
+            600.0 * f,
+            w / 2.0,
+            h / 2.0,
+            spec.distortion,
+        ),
         right: look_at(
-            RIGHT_CAMERA,
-            604.0 * s,
+            spec.rig.placement(false),
+            604.0 * f,
             w / 2.0 - 1.5 * s,
             h / 2.0 + 1.0 * s,
             spec.distortion,
@@ -411,12 +497,13 @@ impl Renderer {
         let colors = base.map(|c| c.map(f32::from));
         let decoy = spec.decoy.then_some(colors[0]);
         let blur = spec.blur_subframes > 1;
-        let statics = room::room_prims(spec.room, SHOULDER_COLOR, HAND_COLOR, MARKER_RADIUS);
+        let statics = room::room_prims(spec.room, SHOULDER_COLOR, HAND_COLOR, spec.marker_radius);
         let setting = raster::Setting {
             clutter: spec.clutter,
             decoy,
             light: spec.lighting.light(),
             statics: &statics,
+            marker_radius: spec.marker_radius,
         };
         let view = |cam| raster::View::new(cam, spec.width, spec.height, blur, &setting);
         let mut r = Renderer {
@@ -434,8 +521,8 @@ impl Renderer {
         // that colour in a noise-free frame 0 (both cameras), per channel. Markers of one
         // colour are pooled so that they get the same configured colour and so form one
         // same-colour group, as on a real rig.
-        let pose = motion::pose_at(spec.motion, spec.motion_time(0, 0, 1));
-        raster::world_prims(&pose, &mut r.world);
+        let pose = spec.pose_at(spec.motion_time(0, 0, 1));
+        raster::world_prims(&pose, spec.marker_radius, &mut r.world);
         let mut samples: [Vec<[u8; 3]>; 6] = Default::default();
         for c in 0..2 {
             let grade = grade(spec, &r.vignette, c, 0);
@@ -490,9 +577,10 @@ impl Renderer {
 
     /// Ground truth of every marker ([`ARM_MARKERS`] order) in `frame`.
     pub fn truth(&self, frame: usize) -> Vec<MarkerTruth> {
-        let pose = motion::pose_at(self.spec.motion, self.spec.motion_time(frame, 0, 1));
+        let pose = self.spec.pose_at(self.spec.motion_time(frame, 0, 1));
+        let radius = self.spec.marker_radius;
         let mut world = Vec::new();
-        raster::world_prims(&pose, &mut world);
+        raster::world_prims(&pose, radius, &mut world);
         world.extend_from_slice(&self.statics);
         let (w, h) = (self.spec.width, self.spec.height);
         let cams = [self.calibration.left, self.calibration.right];
@@ -502,8 +590,9 @@ impl Renderer {
             .map(|(k, &name)| {
                 let m = pose.markers[k];
                 let px = cams.map(|c| c.project(m).unwrap_or(DVec2::NAN));
-                let vis = cams.map(|c| raster::visible_fraction(&c, &world, &pose, k, w, h));
-                let rad = cams.map(|c| c.fx * MARKER_RADIUS / c.to_camera(m).z);
+                let vis =
+                    cams.map(|c| raster::visible_fraction(&c, &world, &pose, radius, k, w, h));
+                let rad = cams.map(|c| c.fx * radius / c.to_camera(m).z);
                 MarkerTruth {
                     name,
                     world: m,
@@ -538,8 +627,8 @@ impl Renderer {
     fn render_view(&mut self, c: usize, frame: usize, out: &mut [u8]) {
         let k = self.spec.blur_subframes.max(1);
         for s in 0..k {
-            let pose = motion::pose_at(self.spec.motion, self.spec.motion_time(frame, s, k));
-            raster::world_prims(&pose, &mut self.world);
+            let pose = self.spec.pose_at(self.spec.motion_time(frame, s, k));
+            raster::world_prims(&pose, self.spec.marker_radius, &mut self.world);
             let view = &mut self.views[c];
             view.draw(&self.world, &pose, &self.colors);
             if k > 1 {

@@ -41,11 +41,135 @@ pub enum Motion {
 /// The moving parts of the scene at one instant.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
-    /// Marker (sphere) centres in [`crate::pose::ARM_MARKERS`] order; the marker centres
-    /// are the skeleton's joints.
+    /// Marker (sphere) centres in [`crate::pose::ARM_MARKERS`] order, world; the marker
+    /// centres are the skeleton's joints.
     pub markers: [DVec3; 6],
-    /// Centre of the occluding board, if the motion has one.
+    /// Centre of the occluding board, if the motion has one (world).
     pub board: Option<DVec3>,
+    /// Whose figure it is.
+    pub person: Person,
+    /// Where the torso is: body coordinates (the person at the origin facing +Z) to world.
+    pub placement: Placement,
+}
+
+/// A person's build and where they stand. [`Person::DEFAULT`] is the figure of the
+/// original presets.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Person {
+    /// Half the distance between the shoulder joints, metres; the torso's and hips' width
+    /// scale with it.
+    pub shoulder_half_width: f64,
+    /// Shoulder to elbow, metres.
+    pub upper_arm: f64,
+    /// Elbow to wrist (the hand marker), metres.
+    pub forearm: f64,
+    /// Where they stand: added to the whole figure. `y` raises the upper body (a taller
+    /// person: the legs get longer, the feet stay on the floor).
+    pub position: DVec3,
+}
+
+impl Person {
+    /// Shoulders 0.4 m apart at 1.45 m, upper arm 0.30 m, forearm 0.28 m, at the origin.
+    pub const DEFAULT: Person = Person {
+        shoulder_half_width: SHOULDER.x,
+        upper_arm: UPPER_ARM,
+        forearm: FOREARM,
+        position: DVec3::ZERO,
+    };
+
+    /// The `left` (world +X) or right shoulder joint, body coordinates.
+    pub fn shoulder(&self, left: bool) -> DVec3 {
+        let side = if left { 1.0 } else { -1.0 };
+        DVec3::new(side * self.shoulder_half_width, SHOULDER.y, 0.0)
+    }
+}
+
+impl Default for Person {
+    fn default() -> Person {
+        Person::DEFAULT
+    }
+}
+
+/// Body coordinates to world: a turn by `yaw` about the vertical axis through the body's
+/// origin, then `offset`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Placement {
+    pub offset: DVec3,
+    /// Sine and cosine of the yaw.
+    pub sin: f64,
+    pub cos: f64,
+}
+
+impl Placement {
+    pub const IDENTITY: Placement = Placement {
+        offset: DVec3::ZERO,
+        sin: 0.0,
+        cos: 1.0,
+    };
+
+    /// A direction, body to world.
+    pub fn rotate(&self, v: DVec3) -> DVec3 {
+        if *self == Placement::IDENTITY {
+            return v;
+        }
+        DVec3::new(
+            self.cos * v.x + self.sin * v.z,
+            v.y,
+            -self.sin * v.x + self.cos * v.z,
+        )
+    }
+
+    /// A point, body to world (exactly `p` for the identity).
+    pub fn apply(&self, p: DVec3) -> DVec3 {
+        if *self == Placement::IDENTITY {
+            return p;
+        }
+        self.rotate(p) + self.offset
+    }
+}
+
+/// A person and how their torso moves while the arms do the motion.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Body {
+    pub person: Person,
+    /// Torso sway amplitude, metres (side to side; half of it forward and back).
+    pub sway: f64,
+    /// Torso yaw amplitude about the vertical axis, degrees.
+    pub yaw_deg: f64,
+}
+
+impl Default for Body {
+    fn default() -> Body {
+        Body {
+            person: Person::DEFAULT,
+            sway: 0.0,
+            yaw_deg: 0.0,
+        }
+    }
+}
+
+impl Body {
+    /// Where the torso is at time `f`: the person's position plus a slow, smooth sway
+    /// and yaw (sums of two sines, periods 2.3-6.1 s, bounded by the amplitudes) that fade
+    /// in over the 30 frames after the T-pose, so the T-pose itself is still.
+    pub fn placement(&self, f: f64) -> Placement {
+        let still = self.sway == 0.0 && self.yaw_deg == 0.0;
+        if still && self.person.position == DVec3::ZERO {
+            return Placement::IDENTITY;
+        }
+        let e = ease(f, TPOSE_FRAMES, TPOSE_FRAMES + 30.0);
+        let t = f / NOMINAL_FPS;
+        let w = |period: f64, phase: f64| sin_cos(std::f64::consts::TAU * t / period + phase).0;
+        let x = self.sway * e * (0.6 * w(4.7, 0.3) + 0.4 * w(2.9, 1.1));
+        let z = 0.5 * self.sway * e * (0.6 * w(6.1, 2.0) + 0.4 * w(3.3, 0.7));
+        let yaw = self.yaw_deg * e * (0.7 * w(5.3, 0.0) + 0.3 * w(2.3, 1.9));
+        let (sin, cos) = sin_cos_deg(yaw);
+        Placement {
+            offset: self.person.position + DVec3::new(x, 0.0, z),
+            sin,
+            cos,
+        }
+    }
 }
 
 /// Half extents of the occluding board (x, y, z), metres.
@@ -179,15 +303,21 @@ impl ArmAngles {
         ]
     }
 
-    /// `(shoulder, elbow, hand)` of the `left` (world +X) or right arm.
+    /// `(shoulder, elbow, hand)` of the `left` (world +X) or right arm of
+    /// [`Person::DEFAULT`].
     pub fn joints(self, left: bool) -> [DVec3; 3] {
-        let shoulder = SHOULDER * DVec3::new(if left { 1.0 } else { -1.0 }, 1.0, 1.0);
+        self.joints_of(&Person::DEFAULT, left)
+    }
+
+    /// `(shoulder, elbow, hand)` of person `p`'s `left` or right arm, body coordinates.
+    pub fn joints_of(self, p: &Person, left: bool) -> [DVec3; 3] {
+        let shoulder = p.shoulder(left);
         let [a, p0, q0] = Self::frame(self.elevation, self.plane, left);
         let (sf, cf) = sin_cos_deg(self.flex);
         let (sr, cr) = sin_cos_deg(self.rotation);
         let b = a * cf + (p0 * cr + q0 * sr) * sf;
-        let elbow = shoulder + a * UPPER_ARM;
-        [shoulder, elbow, elbow + b * FOREARM]
+        let elbow = shoulder + a * p.upper_arm;
+        [shoulder, elbow, elbow + b * p.forearm]
     }
 
     /// The angles of an arm with these joints (inverse of [`ArmAngles::joints`]).
@@ -207,26 +337,33 @@ impl ArmAngles {
     }
 }
 
-/// Two-bone inverse kinematics: the elbow for a hand at `hand`, bending toward `pole`.
-fn elbow_ik(shoulder: DVec3, hand: DVec3, pole: DVec3) -> DVec3 {
+/// Two-bone inverse kinematics for person `p`: the elbow for a hand at `hand`, bending
+/// toward `pole`.
+pub(super) fn elbow_ik(p: &Person, shoulder: DVec3, hand: DVec3, pole: DVec3) -> DVec3 {
+    let (ua, fa) = (p.upper_arm, p.forearm);
     let v = hand - shoulder;
-    let d = v
-        .length()
-        .clamp(UPPER_ARM - FOREARM + 1e-6, UPPER_ARM + FOREARM);
+    let d = v.length().clamp(ua - fa + 1e-6, ua + fa);
     let n = v / v.length();
-    let along = (UPPER_ARM * UPPER_ARM - FOREARM * FOREARM + d * d) / (2.0 * d);
-    let h = (UPPER_ARM * UPPER_ARM - along * along).max(0.0).sqrt();
+    let along = (ua * ua - fa * fa + d * d) / (2.0 * d);
+    let h = (ua * ua - along * along).max(0.0).sqrt();
     let perp = (pole - n * pole.dot(n)).normalize();
     shoulder + n * along + perp * h
 }
 
-fn pose_from_arms(l: ArmAngles, r: ArmAngles) -> Pose {
-    let [ls, le, lh] = l.joints(true);
-    let [rs, re, rh] = r.joints(false);
+/// A pose in body coordinates (placed by [`pose_at`]).
+fn local(p: &Person, markers: [DVec3; 6]) -> Pose {
     Pose {
-        markers: [ls, le, lh, rs, re, rh],
+        markers,
         board: None,
+        person: *p,
+        placement: Placement::IDENTITY,
     }
+}
+
+pub(super) fn pose_from_arms(p: &Person, l: ArmAngles, r: ArmAngles) -> Pose {
+    let [ls, le, lh] = l.joints_of(p, true);
+    let [rs, re, rh] = r.joints_of(p, false);
+    local(p, [ls, le, lh, rs, re, rh])
 }
 
 /// `arms`: keyframes `(frame, left, right)`, eased between (at rest on each keyframe).
@@ -251,7 +388,7 @@ const ARMS_KEYS: [(f64, ArmAngles, ArmAngles); 7] = [
     (140.0, T, T),
 ];
 
-fn arms(f: f64) -> Pose {
+fn arms(p: &Person, f: f64) -> Pose {
     let keys = &ARMS_KEYS;
     let mut l = keys[0].1;
     let mut r = keys[0].2;
@@ -264,7 +401,7 @@ fn arms(f: f64) -> Pose {
             r = r0.lerp(r1, s);
         }
     }
-    pose_from_arms(l, r)
+    pose_from_arms(p, l, r)
 }
 
 /// `swing`: frame the left forearm rises (elbow still) to the swing's start.
@@ -277,7 +414,7 @@ pub const SWING_FLEX: (f64, f64) = (130.0, 50.0);
 /// at 640x480; reversals fall on whole frames).
 pub const SWING_DEG_PER_FRAME: f64 = 16.0;
 
-fn swing(f: f64) -> Pose {
+fn swing(p: &Person, f: f64) -> Pose {
     let (hi, lo) = SWING_FLEX;
     let flex = if f < SWING_START {
         hi * ease(f, TPOSE_FRAMES, SWING_RAISE_END)
@@ -287,7 +424,7 @@ fn swing(f: f64) -> Pose {
         let m = ((f - SWING_START) * SWING_DEG_PER_FRAME).rem_euclid(2.0 * span);
         hi - if m <= span { m } else { 2.0 * span - m }
     };
-    pose_from_arms(arm(90.0, 0.0, flex, 90.0), T)
+    pose_from_arms(p, arm(90.0, 0.0, flex, 90.0), T)
 }
 
 /// `cross`: the hands' path. Left hand at x = +CROSS_X, right at -CROSS_X (0.068 m apart,
@@ -301,7 +438,7 @@ pub const CROSS_START: f64 = 50.0;
 pub const CROSS_LEG: f64 = 20.0;
 
 /// The hands' targets and the elbows IK gives them (elbows out and down).
-fn cross_ik(f: f64) -> Pose {
+fn cross_ik(p: &Person, f: f64) -> Pose {
     let (top, bottom) = CROSS_Y;
     // Progress 0 = left hand at the top, 1 = at the bottom; back and forth.
     let leg = ((f - CROSS_START) / CROSS_LEG).max(0.0);
@@ -313,16 +450,13 @@ fn cross_ik(f: f64) -> Pose {
         (0, 1.0, top + (bottom - top) * s),
         (3, -1.0, bottom + (top - bottom) * s),
     ] {
-        let shoulder = SHOULDER * DVec3::new(side, 1.0, 1.0);
+        let shoulder = p.shoulder(side > 0.0);
         let hand = DVec3::new(CROSS_X * side, y, CROSS_Z);
         markers[i] = shoulder;
-        markers[i + 1] = elbow_ik(shoulder, hand, DVec3::new(0.6 * side, -0.8, 0.0));
+        markers[i + 1] = elbow_ik(p, shoulder, hand, DVec3::new(0.6 * side, -0.8, 0.0));
         markers[i + 2] = hand;
     }
-    Pose {
-        markers,
-        board: None,
-    }
+    local(p, markers)
 }
 
 /// `cross`: where the left hand passes on its way from the T-pose to its start (low, so
@@ -330,17 +464,17 @@ fn cross_ik(f: f64) -> Pose {
 pub const CROSS_VIA: DVec3 = DVec3::new(0.15, 1.05, 0.25);
 pub const CROSS_VIA_FRAME: f64 = 35.0;
 
-fn cross(f: f64) -> Pose {
+fn cross(p: &Person, f: f64) -> Pose {
     if f >= CROSS_START {
-        return cross_ik(f);
+        return cross_ik(p, f);
     }
     // From the T-pose to the start in joint angles (through CROSS_VIA for the left hand);
     // the right hand goes straight down to its start.
-    let start = cross_ik(CROSS_START).markers;
-    let s = SHOULDER;
+    let start = cross_ik(p, CROSS_START).markers;
+    let s = p.shoulder(true);
     let via = [
         s,
-        elbow_ik(s, CROSS_VIA, DVec3::new(0.6, -0.8, 0.0)),
+        elbow_ik(p, s, CROSS_VIA, DVec3::new(0.6, -0.8, 0.0)),
         CROSS_VIA,
     ];
     let angles = |left: bool, m: &[DVec3]| ArmAngles::from_joints(left, [m[0], m[1], m[2]]);
@@ -360,7 +494,7 @@ fn cross(f: f64) -> Pose {
         l_via.lerp(l_to, ease(f, CROSS_VIA_FRAME, CROSS_START))
     };
     let r = t_like(r_to).lerp(r_to, ease(f, TPOSE_FRAMES, CROSS_START));
-    pose_from_arms(l, r)
+    pose_from_arms(p, l, r)
 }
 
 /// `occlusion`: the board's x centre while parked in front of the right hand, its
@@ -373,27 +507,33 @@ pub const OCC_IN: f64 = 34.0;
 pub const OCC_OUT: f64 = 41.0;
 pub const OCC_END: f64 = 55.0;
 
-fn occlusion(f: f64) -> Pose {
+fn occlusion(person: &Person, f: f64) -> Pose {
     let s = if f < OCC_OUT {
         ease(f, TPOSE_FRAMES, OCC_IN)
     } else {
         1.0 - ease(f, OCC_OUT, OCC_END)
     };
     let x = BOARD_OUT_X + (BOARD_PARK_X - BOARD_OUT_X) * s;
-    let mut p = pose_from_arms(T, T);
+    let mut p = pose_from_arms(person, T, T);
     p.board = Some(DVec3::new(x, SHOULDER.y, BOARD_Z));
     p
 }
 
-/// The scene at time `f` (frames at [`NOMINAL_FPS`]; fractional for blur sub-frames).
-pub fn pose_at(motion: Motion, f: f64) -> Pose {
-    match motion {
-        Motion::TPose => pose_from_arms(T, T),
-        Motion::Arms => arms(f),
-        Motion::Swing => swing(f),
-        Motion::Cross => cross(f),
-        Motion::Occlusion => occlusion(f),
-    }
+/// The scene at time `f` (frames at [`NOMINAL_FPS`]; fractional for blur sub-frames): the
+/// motion's arms on `body`'s person, placed where its torso is.
+pub fn pose_at(motion: Motion, f: f64, body: &Body) -> Pose {
+    let p = &body.person;
+    let mut pose = match motion {
+        Motion::TPose => pose_from_arms(p, T, T),
+        Motion::Arms => arms(p, f),
+        Motion::Swing => swing(p, f),
+        Motion::Cross => cross(p, f),
+        Motion::Occlusion => occlusion(p, f),
+    };
+    pose.placement = body.placement(f);
+    let place = pose.placement;
+    pose.markers = pose.markers.map(|m| place.apply(m));
+    pose
 }
 
 #[cfg(test)]
@@ -437,8 +577,8 @@ mod tests {
             }
         }
         // And the cross preset is continuous where it switches to IK.
-        let a = pose_at(Motion::Cross, CROSS_START - 1e-9).markers;
-        let b = pose_at(Motion::Cross, CROSS_START).markers;
+        let a = pose_at(Motion::Cross, CROSS_START - 1e-9, &Body::default()).markers;
+        let b = pose_at(Motion::Cross, CROSS_START, &Body::default()).markers;
         for k in 0..6 {
             assert!((a[k] - b[k]).length() < 1e-6, "{k}");
         }
@@ -446,7 +586,7 @@ mod tests {
 
     #[test]
     fn t_pose_is_arms_out_along_x() {
-        let p = pose_at(Motion::Arms, 0.0);
+        let p = pose_at(Motion::Arms, 0.0, &Body::default());
         let want = [
             DVec3::new(0.2, 1.45, 0.0),
             DVec3::new(0.5, 1.45, 0.0),
@@ -463,7 +603,7 @@ mod tests {
     fn limbs_keep_their_lengths() {
         for motion in [Motion::Arms, Motion::Swing, Motion::Cross] {
             for f in 0..140 {
-                let p = pose_at(motion, f as f64 + 0.5);
+                let p = pose_at(motion, f as f64 + 0.5, &Body::default());
                 for i in [0, 3] {
                     let ua = (p.markers[i + 1] - p.markers[i]).length();
                     let fa = (p.markers[i + 2] - p.markers[i + 1]).length();

@@ -11,7 +11,7 @@
 
 use glam::{DVec2, DVec3};
 
-use super::motion::{sin_cos, Pose, BOARD_HALF, FOREARM, MARKER_RADIUS, UPPER_ARM};
+use super::motion::{sin_cos, Placement, Pose, BOARD_HALF, SHOULDER};
 use crate::stereo::Camera;
 
 pub type Rgb = [f32; 3];
@@ -215,10 +215,15 @@ impl Shape {
     }
 }
 
-/// The figure and the board in world coordinates (markers are drawn separately).
-pub fn world_prims(pose: &Pose, out: &mut Vec<Prim>) {
+/// The figure and the board in world coordinates (markers are drawn separately), for
+/// markers of radius `marker_radius`.
+pub fn world_prims(pose: &Pose, marker_radius: f64, out: &mut Vec<Prim>) {
     out.clear();
-    let axes = [DVec3::X, DVec3::Y, DVec3::Z];
+    let place = pose.placement;
+    let person = &pose.person;
+    // Width scale of torso and hips (1 for the default person).
+    let wide = person.shoulder_half_width / SHOULDER.x;
+    let at = |x: f64, y: f64, z: f64| place.apply(DVec3::new(x, y, z));
     let p = |shape: Shape, color: Rgb| Prim {
         shape,
         color,
@@ -226,32 +231,39 @@ pub fn world_prims(pose: &Pose, out: &mut Vec<Prim>) {
     };
     out.push(p(
         Shape::Cuboid {
-            c: DVec3::new(0.0, 1.165, 0.0),
-            axes,
-            half: DVec3::new(0.15, 0.285, 0.07),
+            c: at(0.0, 1.165, 0.0),
+            axes: [DVec3::X, DVec3::Y, DVec3::Z].map(|a| place.rotate(a)),
+            half: DVec3::new(0.15 * wide, 0.285, 0.07),
         },
         SHIRT,
     ));
     out.push(p(
         Shape::Capsule {
-            a: DVec3::new(0.0, 1.45, 0.0),
-            b: DVec3::new(0.0, 1.53, 0.0),
+            a: at(0.0, 1.45, 0.0),
+            b: at(0.0, 1.53, 0.0),
             r: 0.05,
         },
         SKIN,
     ));
     out.push(p(
         Shape::Sphere {
-            c: DVec3::new(0.0, 1.64, 0.0),
+            c: at(0.0, 1.64, 0.0),
             r: 0.1,
         },
         SKIN,
     ));
     for side in [-1.0, 1.0] {
+        // The hips go with the torso; the feet stay where the person stands.
+        let foot = DVec3::new(0.11 * side * wide, 0.09, 0.0);
+        let foot = if place == Placement::IDENTITY {
+            foot
+        } else {
+            foot + DVec3::new(person.position.x, 0.0, person.position.z)
+        };
         out.push(p(
             Shape::Capsule {
-                a: DVec3::new(0.085 * side, 0.86, 0.0),
-                b: DVec3::new(0.11 * side, 0.09, 0.0),
+                a: at(0.085 * side * wide, 0.86, 0.0),
+                b: foot,
                 r: 0.065,
             },
             TROUSERS,
@@ -260,11 +272,11 @@ pub fn world_prims(pose: &Pose, out: &mut Vec<Prim>) {
     for i in [0, 3] {
         let m = &pose.markers[i..i + 3];
         for (s, e, r, len, color) in [
-            (m[0], m[1], UPPER_ARM_R, UPPER_ARM, SHIRT),
-            (m[1], m[2], FOREARM_R, FOREARM, SKIN),
+            (m[0], m[1], UPPER_ARM_R, person.upper_arm, SHIRT),
+            (m[1], m[2], FOREARM_R, person.forearm, SKIN),
         ] {
             let d = (e - s) / len;
-            let trim = MARKER_RADIUS + LIMB_GAP + r;
+            let trim = marker_radius + LIMB_GAP + r;
             out.push(p(
                 Shape::Capsule {
                     a: s + d * trim,
@@ -279,7 +291,7 @@ pub fn world_prims(pose: &Pose, out: &mut Vec<Prim>) {
         out.push(p(
             Shape::Cuboid {
                 c,
-                axes,
+                axes: [DVec3::X, DVec3::Y, DVec3::Z],
                 half: BOARD_HALF,
             },
             BOARD,
@@ -430,6 +442,7 @@ pub struct View {
     light: Light,
     /// `light.dir` in camera coordinates.
     light_dir: DVec3,
+    marker_radius: f64,
     rays: Vec<[f32; 3]>,
     bg: Vec<Rgb>,
     bg_depth: Vec<f32>,
@@ -454,6 +467,8 @@ pub struct Setting<'a> {
     pub decoy: Option<Rgb>,
     pub light: Light,
     pub statics: &'a [Prim],
+    /// Radius of the marker spheres, metres.
+    pub marker_radius: f64,
 }
 
 impl View {
@@ -463,6 +478,7 @@ impl View {
             decoy,
             light,
             statics,
+            marker_radius,
         } = *setting;
         let (w, h) = (width as usize, height as usize);
         let n = w * h;
@@ -486,6 +502,7 @@ impl View {
             height: h,
             light,
             light_dir: cam.rotation * light.dir,
+            marker_radius,
             rays,
             rgb: bg.clone(),
             depth: bg_depth.clone(),
@@ -732,7 +749,8 @@ impl View {
         let Some(c) = self.cam.project(world).filter(|_| pc.z > NEAR) else {
             return;
         };
-        let rho = self.cam.fx * MARKER_RADIUS / pc.z;
+        let radius = self.marker_radius;
+        let rho = self.cam.fx * radius / pc.z;
         let dist = pc.length();
         let view_dir = -pc / dist;
         let (w, h) = (self.width as f64, self.height as f64);
@@ -744,8 +762,7 @@ impl View {
         let half_diag = std::f64::consts::FRAC_1_SQRT_2;
         let inner = (rho - half_diag).max(0.0);
         let outer = rho + half_diag;
-        let depth_at =
-            |d2: f64| (dist - MARKER_RADIUS * (1.0 - d2 / (rho * rho)).max(0.0).sqrt()) as f32;
+        let depth_at = |d2: f64| (dist - radius * (1.0 - d2 / (rho * rho)).max(0.0).sqrt()) as f32;
         for y in y0..y1 {
             for x in x0..x1 {
                 let i = y * self.width + x;
@@ -852,6 +869,7 @@ pub fn visible_fraction(
     cam: &Camera,
     world: &[Prim],
     pose: &Pose,
+    marker_radius: f64,
     k: usize,
     width: u32,
     height: u32,
@@ -859,13 +877,13 @@ pub fn visible_fraction(
     let disk = |m: DVec3| {
         let pc = cam.to_camera(m);
         let c = cam.project(m).filter(|_| pc.z > NEAR)?;
-        Some((c, cam.fx * MARKER_RADIUS / pc.z, pc.length()))
+        Some((c, cam.fx * marker_radius / pc.z, pc.length()))
     };
     let Some((c, rho, dist)) = disk(pose.markers[k]) else {
         return 0.0;
     };
     let depth = |d2: f64, rho: f64, dist: f64| {
-        dist - MARKER_RADIUS * (1.0 - d2 / (rho * rho)).max(0.0).sqrt()
+        dist - marker_radius * (1.0 - d2 / (rho * rho)).max(0.0).sqrt()
     };
     let prims: Vec<Shape> = world.iter().map(|p| p.shape.to_camera(cam)).collect();
     let others: Vec<(DVec2, f64, f64)> = (0..6)

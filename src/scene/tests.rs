@@ -53,12 +53,9 @@ fn presets_exist_and_start_in_t_pose() {
     for name in PRESETS {
         let s = preset(name).unwrap();
         assert_eq!(&s.name, name);
-        let t = motion::pose_at(s.motion, 0.0);
+        let t = s.pose_at(0.0);
         for f in 0..20 {
-            assert_eq!(
-                motion::pose_at(s.motion, s.motion_time(f, 0, 1)).markers,
-                t.markers
-            );
+            assert_eq!(s.pose_at(s.motion_time(f, 0, 1)).markers, t.markers);
         }
     }
     assert!(preset("nope").is_none());
@@ -356,8 +353,8 @@ fn diag() {
         }
         let ms = t0.elapsed().as_secs_f64() * 1000.0 / n as f64;
         let t1 = std::time::Instant::now();
-        let pose = motion::pose_at(spec.motion, 0.0);
-        raster::world_prims(&pose, &mut r.world);
+        let pose = spec.pose_at(0.0);
+        raster::world_prims(&pose, spec.marker_radius, &mut r.world);
         for _ in 0..n {
             for v in &mut r.views {
                 v.draw(&r.world, &pose, &r.colors);
@@ -706,4 +703,108 @@ fn vignetting_darkens_the_corners() {
     assert!((corner - want).abs() < 0.02, "{corner} vs {want}");
     let centre = luma(&graded, 80, 20) / luma(&spec, 80, 20);
     assert!(centre > 0.9, "{centre}");
+}
+
+#[test]
+fn torso_sway_and_yaw_move_the_shoulders_and_keep_the_limbs() {
+    let spec = preset("arms").unwrap().with_torso_motion(0.03, 18.0);
+    let still = spec.pose_at(0.0).markers;
+    assert_eq!(still, preset("arms").unwrap().pose_at(0.0).markers);
+    let (mut max_yaw, mut max_sway) = (0.0f64, 0.0f64);
+    for f in 0..300 {
+        let pose = spec.pose_at(f as f64 + 0.25);
+        let m = pose.markers;
+        if f < 20 {
+            assert_eq!(m, still, "frame {f}: the T-pose must hold");
+        }
+        let line = m[0] - m[3];
+        assert!((line.length() - 0.4).abs() < 1e-9, "{f}");
+        for i in [0, 3] {
+            assert!(((m[i + 1] - m[i]).length() - UPPER_ARM).abs() < 1e-9);
+            assert!(((m[i + 2] - m[i + 1]).length() - FOREARM).abs() < 1e-9);
+        }
+        // Level shoulders; the yaw is the shoulder line's angle from X.
+        assert!(line.y.abs() < 1e-9);
+        max_yaw = max_yaw.max(motion::atan2(line.z.abs(), line.x).to_degrees());
+        let mid = (m[0] + m[3]) / 2.0;
+        max_sway = max_sway.max(mid.x.abs());
+        assert_eq!(pose.placement.apply(DVec3::ZERO).y, 0.0);
+    }
+    assert!((12.0..=18.0).contains(&max_yaw), "yaw {max_yaw}");
+    assert!((0.015..=0.03).contains(&max_sway), "sway {max_sway}");
+    // The torso turns with the shoulders: its box's x axis is the shoulder line.
+    let pose = spec.pose_at(150.0);
+    let mut prims = Vec::new();
+    raster::world_prims(&pose, spec.marker_radius, &mut prims);
+    let raster::Shape::Cuboid { axes, .. } = prims[0].shape else {
+        panic!("the torso is a box")
+    };
+    let line = (pose.markers[0] - pose.markers[3]).normalize();
+    assert!((axes[0] - line).length() < 1e-9, "{axes:?} {line}");
+}
+
+#[test]
+fn another_person_rig_and_marker_size_render_consistently() {
+    let person = Person {
+        shoulder_half_width: 0.18,
+        upper_arm: 0.27,
+        forearm: 0.25,
+        position: DVec3::new(0.15, 0.05, -0.2),
+    };
+    let rig = Rig {
+        baseline: 0.4,
+        distance: 2.8,
+        height: 1.5,
+        aim_height: 1.3,
+        converge: 3.0,
+        focal_scale: 0.9,
+    };
+    let spec = preset("arms")
+        .unwrap()
+        .clean()
+        .with_size(320, 240)
+        .with_person(person)
+        .with_rig(rig)
+        .with_marker_radius(0.04);
+    let mut r = Renderer::new(&spec);
+    let cal = r.calibration();
+    assert!((cal.left.centre() - DVec3::new(-0.2, 1.5, 2.8)).length() < 1e-12);
+    assert!((cal.right.centre() - DVec3::new(0.2, 1.5, 2.8)).length() < 1e-12);
+    assert!((cal.left.fx - 600.0 * 0.5 * 0.9).abs() < 1e-12);
+    // The optical axes cross at (0, 1.3, -0.2).
+    let axis = cal.left.rotation.row(2);
+    let to = (DVec3::new(0.0, 1.3, -0.2) - cal.left.centre()).normalize();
+    assert!((axis - to).length() < 1e-12);
+    let t = r.truth(0);
+    assert!((t[0].world - DVec3::new(0.33, 1.5, -0.2)).length() < 1e-12);
+    assert!((t[2].world - DVec3::new(0.85, 1.5, -0.2)).length() < 1e-12);
+    for f in [0, 45, 100] {
+        let _ = frames(&mut r, f);
+        let t = r.truth(f);
+        for (k, m) in t.iter().enumerate() {
+            if k % 3 != 2 {
+                let next = t[k + 1].world - m.world;
+                let want = if k % 3 == 0 { 0.27 } else { 0.25 };
+                assert!((next.length() - want).abs() < 1e-9);
+            }
+            // The drawn disk has the truth's radius and centre.
+            let z = cal.left.to_camera(m.world).z;
+            assert!((m.left_radius - cal.left.fx * 0.04 / z).abs() < 1e-12);
+            if m.left_visible < 1.0 {
+                continue;
+            }
+            let w = spec.width as usize;
+            let (mut sum, mut n) = (DVec2::ZERO, 0.0);
+            for (i, &id) in r.views[0].id.iter().enumerate() {
+                if usize::from(id >> 5) == k + 1 {
+                    let a = f64::from(id & 31) / f64::from(raster::SAMPLES);
+                    sum += DVec2::new((i % w) as f64, (i / w) as f64) * a;
+                    n += a;
+                }
+            }
+            let area = std::f64::consts::PI * m.left_radius * m.left_radius;
+            assert!((n / area - 1.0).abs() < 0.02, "{f} {} {n} {area}", m.name);
+            assert!((sum / n - m.left).length() < 0.05, "{f} {}", m.name);
+        }
+    }
 }
