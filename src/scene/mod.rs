@@ -8,8 +8,10 @@
 //! Behind it a textured wall with clutter and a floor.
 //!
 //! Each frame: ray-cast the figure into a depth buffer over the precomputed background
-//! (only inside each shape's projected box), draw the markers as Lambert-shaded disks at
-//! `Camera::project(centre)` with radius `fx * R / z` and 4x4-supersampled edges, average
+//! (only inside each shape's projected box), draw the markers as disks shaded as the sphere
+//! they stand for (Lambert with an ambient term; with [`Lighting::Side`] also a Blinn-Phong
+//! highlight) at `Camera::project(centre)` with radius `fx * R / z` and 4x4-supersampled
+//! edges, average
 //! `blur_subframes` such renders over the exposure, add seeded sensor noise per RGB channel,
 //! round, and convert to YUYV (BT.601 limited range, exact integer rounding, see [`yuyv`]).
 //!
@@ -30,6 +32,11 @@
 //! | `swing`     | 120    | 2.0   | 1    | left forearm rises to 40 degrees past vertical (20..38), then from frame 42 swings at 16 deg/frame (18.1 px/frame), reversing instantly every 5 frames; other markers still |
 //! | `cross`     | 130    | 2.0   | 1    | hands come in front of the body (20..50), then move vertically in opposite directions 0.068 m apart, passing every 20 frames (60, 80, ...) about 18 px apart (1.1 diameters, a ~2 px gap); forearms never cross |
 //! | `occlusion` | 90     | 2.0   | 1    | a board slides in front of the right hand (20..34), parks, slides out (41..55); the hand is wholly hidden in both cameras in frames 33..=42 |
+//! | `shaded`    | 30     | 0     | 1    | static T-pose under the side light ([`Lighting::Side`]): every ball has a shading gradient and a highlight off its centre; otherwise clean (the target for an unbiased centre) |
+//! | `room`      | 140    | 4.0   | 3    | `arms` in a furnished room ([`RoomObjects`]: sofa, table, cabinet, shelf, stand; a crimson rug, a pink poster, a blue cushion, a blue ball of a hand marker's colour and size at hand height beside the right hand, a pink mug, a yellow-green ball), side light, webcam response ([`Response::WEBCAMS`]: +-10 % brightness and +-5 % white-balance drift, 35 % vignetting, per-camera colour gains) |
+//!
+//! The first five are lit from near the cameras ([`Lighting::Front`]) by ideal cameras
+//! ([`Response::IDEAL`]) in an empty room.
 //!
 //! Determinism: the same spec gives the same bytes on every CPU. Only IEEE `+ - * / sqrt`,
 //! `floor` and a polynomial sine are used, the noise is PCG32 seeded per frame and camera,
@@ -37,6 +44,8 @@
 
 mod motion;
 mod raster;
+mod room;
+pub mod score;
 pub mod yuyv;
 
 use std::fmt::Write as _;
@@ -47,10 +56,21 @@ use glam::{DMat3, DVec2, DVec3};
 
 use crate::pose::ARM_MARKERS;
 use crate::stereo::{Camera, StereoCalibration};
-pub use motion::{ArmAngles, Motion, FOREARM, MARKER_RADIUS, NOMINAL_FPS, UPPER_ARM};
+pub use motion::{
+    ArmAngles, Body, Motion, Person, Placement, FOREARM, MARKER_RADIUS, NOMINAL_FPS, UPPER_ARM,
+};
+pub use room::{RoomObjects, MUG_PINK, POSTER_PINK, YELLOW_GREEN};
 
 /// The preset names, for [`preset`].
-pub const PRESETS: &[&str] = &["tpose", "arms", "swing", "cross", "occlusion"];
+pub const PRESETS: &[&str] = &[
+    "tpose",
+    "arms",
+    "swing",
+    "cross",
+    "occlusion",
+    "shaded",
+    "room",
+];
 
 /// Shoulder markers: crimson, hue about 338 degrees (near the 0/360 wrap on purpose).
 pub const SHOULDER_COLOR: [u8; 3] = [0xd0, 0x30, 0x6a];
@@ -59,10 +79,54 @@ pub const ELBOW_COLOR: [u8; 3] = [0x28, 0xb4, 0x46];
 /// Hand markers: blue, hue about 227 degrees.
 pub const HAND_COLOR: [u8; 3] = [0x28, 0x50, 0xdc];
 
-/// Camera centres (world metres) and the point both look at.
-const LEFT_CAMERA: DVec3 = DVec3::new(-0.15, 1.3, 2.5);
-const RIGHT_CAMERA: DVec3 = DVec3::new(0.15, 1.3, 2.5);
-const LOOK_AT: DVec3 = DVec3::new(0.0, 1.3, 0.0);
+/// The two cameras' placement and lenses. [`Rig::DEFAULT`] is the rig of the original
+/// presets: 0.3 m apart at z = 2.5 m, 1.3 m high, both looking at (0, 1.3, 0).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rig {
+    /// Distance between the camera centres, metres (on X, centred on 0).
+    pub baseline: f64,
+    /// The cameras' distance in front of the person's standing place (their z), metres.
+    pub distance: f64,
+    /// Camera height, metres.
+    pub height: f64,
+    /// Height of the point the cameras look at, metres (equal to `height`: level).
+    pub aim_height: f64,
+    /// Toe-in: the cameras look at `(0, aim_height, distance - converge)`, so their
+    /// optical axes cross `converge` metres in front of the rig; `f64::INFINITY` gives
+    /// parallel cameras (looking at `(camera x, aim_height, 0)`).
+    pub converge: f64,
+    /// Focal lengths times this (1: 600 px left, 604 px right at 640 wide).
+    pub focal_scale: f64,
+}
+
+impl Rig {
+    pub const DEFAULT: Rig = Rig {
+        baseline: 0.3,
+        distance: 2.5,
+        height: 1.3,
+        aim_height: 1.3,
+        converge: 2.5,
+        focal_scale: 1.0,
+    };
+
+    /// The left (`x < 0`) or right camera's centre and the point it looks at.
+    fn placement(&self, left: bool) -> (DVec3, DVec3) {
+        let x = self.baseline / 2.0 * if left { -1.0 } else { 1.0 };
+        let centre = DVec3::new(x, self.height, self.distance);
+        let target = if self.converge.is_finite() {
+            DVec3::new(0.0, self.aim_height, self.distance - self.converge)
+        } else {
+            DVec3::new(x, self.aim_height, 0.0)
+        };
+        (centre, target)
+    }
+}
+
+impl Default for Rig {
+    fn default() -> Rig {
+        Rig::DEFAULT
+    }
+}
 
 /// What to render.
 #[derive(Clone, Debug, PartialEq)]
@@ -88,20 +152,124 @@ pub struct SceneSpec {
     /// A flat patch of the shoulder colour on the wall, low left in the images (for
     /// background-rejection tests).
     pub decoy: bool,
+    /// Where the light comes from.
+    pub lighting: Lighting,
+    /// Furniture, marker-coloured distractors, the pole.
+    pub room: RoomObjects,
+    /// What the two webcams do to the light: drift, vignetting, colour response.
+    pub response: Response,
+    /// The person, and how much their torso sways and turns.
+    pub body: Body,
+    /// Where the cameras are.
+    pub rig: Rig,
+    /// Radius of the marker spheres, metres.
+    pub marker_radius: f64,
     pub motion: Motion,
+}
+
+/// What the two webcams do to the light, applied to every pixel before the sensor noise:
+/// `rgb * (vignette(pixel) * gain[ch])` with
+/// `gain[ch] = gains[camera][ch] * brightness(t) * white_balance[ch](t)`.
+///
+/// The drifts are slow and smooth (a sum of three sines of periods 7.3, 4.1 and 2.3 s with
+/// weights 0.5, 0.3, 0.2, phases different per camera and channel), so each camera's
+/// brightness and its red and blue gains (against green) wander independently within
+/// the amplitude, by at most ~0.4 % of it per frame at 30 fps.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Response {
+    /// Brightness drift amplitude (0.10: within +-10 %).
+    pub brightness_drift: f64,
+    /// White-balance drift amplitude of red and of blue (0.05: within +-5 %).
+    pub white_balance_drift: f64,
+    /// Light lost in the image corners, falling with the squared distance from the image
+    /// centre (0.35: the corners get 65 %, the middle of the long edge 87 %).
+    pub vignetting: f64,
+    /// Per-channel (R, G, B) gains of the left and the right camera.
+    pub gains: [[f64; 3]; 2],
+}
+
+impl Response {
+    /// Ideal cameras: none of it (the original presets).
+    pub const IDEAL: Response = Response {
+        brightness_drift: 0.0,
+        white_balance_drift: 0.0,
+        vignetting: 0.0,
+        gains: [[1.0; 3]; 2],
+    };
+    /// Two cheap webcams: +-10 % brightness and +-5 % white-balance drift, 35 % vignetting,
+    /// the left camera a little warmer and the right a little cooler (gains of 3-4 %).
+    pub const WEBCAMS: Response = Response {
+        brightness_drift: 0.10,
+        white_balance_drift: 0.05,
+        vignetting: 0.35,
+        gains: [[1.03, 1.0, 0.96], [0.97, 1.01, 1.04]],
+    };
+
+    fn is_ideal(&self) -> bool {
+        *self == Response::IDEAL
+    }
+
+    /// Camera `c`'s channel gains at `seconds` after the first frame.
+    fn gains_at(&self, c: usize, seconds: f64) -> [f32; 3] {
+        let drift = |salt: usize| {
+            let phase = salt as f64 * 2.399_963; // the golden angle: well spread
+            let s = |period: f64, k: f64| {
+                motion::sin_cos(std::f64::consts::TAU * seconds / period + phase * k).0
+            };
+            0.5 * s(7.3, 1.0) + 0.3 * s(4.1, 2.0) + 0.2 * s(2.3, 3.0)
+        };
+        let b = 1.0 + self.brightness_drift * drift(3 * c);
+        let wb = [
+            1.0 + self.white_balance_drift * drift(3 * c + 1),
+            1.0,
+            1.0 + self.white_balance_drift * drift(3 * c + 2),
+        ];
+        std::array::from_fn(|ch| (self.gains[c][ch] * b * wb[ch]) as f32)
+    }
+
+    /// Per-pixel vignetting gains of a `width x height` image (empty if none).
+    fn vignette(&self, width: u32, height: u32) -> Vec<f32> {
+        if self.vignetting == 0.0 {
+            return Vec::new();
+        }
+        let (cx, cy) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
+        let corner2 = cx * cx + cy * cy;
+        let mut v = Vec::with_capacity(width as usize * height as usize);
+        for y in 0..height {
+            for x in 0..width {
+                let (dx, dy) = (f64::from(x) + 0.5 - cx, f64::from(y) + 0.5 - cy);
+                v.push((1.0 - self.vignetting * (dx * dx + dy * dy) / corner2) as f32);
+            }
+        }
+        v
+    }
+}
+
+/// Where the scene's light comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Lighting {
+    /// From near the cameras, no highlights: a marker's shading is nearly symmetric about
+    /// its centre (the original presets).
+    Front,
+    /// A key light 45 degrees up and 50 degrees to the side (the image's right): a visible
+    /// shading gradient across every ball (dark side 35 % of its colour) and a white-ish
+    /// highlight up and right of the centre, so the projected centre is neither the
+    /// brightest point nor the centroid of the bright pixels.
+    Side,
+}
+
+impl Lighting {
+    fn light(self) -> raster::Light {
+        match self {
+            Lighting::Front => raster::Light::front(),
+            Lighting::Side => raster::Light::side(),
+        }
+    }
 }
 
 /// A preset by name (one of [`PRESETS`]) at 640x480, 30 fps.
 pub fn preset(name: &str) -> Option<SceneSpec> {
-    let (motion, frames, noise, blur) = match name {
-        "tpose" => (Motion::TPose, 30, 0.0, 1),
-        "arms" => (Motion::Arms, 140, 2.0, 3),
-        "swing" => (Motion::Swing, 120, 2.0, 1),
-        "cross" => (Motion::Cross, 130, 2.0, 1),
-        "occlusion" => (Motion::Occlusion, 90, 2.0, 1),
-        _ => return None,
-    };
-    Some(SceneSpec {
+    let base = |motion, frames, noise, blur| SceneSpec {
         name: name.to_string(),
         width: 640,
         height: 480,
@@ -114,7 +282,30 @@ pub fn preset(name: &str) -> Option<SceneSpec> {
         distortion: -0.05,
         clutter: true,
         decoy: false,
+        lighting: Lighting::Front,
+        room: RoomObjects::default(),
+        response: Response::IDEAL,
+        body: Body::default(),
+        rig: Rig::DEFAULT,
+        marker_radius: MARKER_RADIUS,
         motion,
+    };
+    Some(match name {
+        "tpose" => base(Motion::TPose, 30, 0.0, 1),
+        "arms" => base(Motion::Arms, 140, 2.0, 3),
+        "swing" => base(Motion::Swing, 120, 2.0, 1),
+        "cross" => base(Motion::Cross, 130, 2.0, 1),
+        "occlusion" => base(Motion::Occlusion, 90, 2.0, 1),
+        "shaded" => base(Motion::TPose, 30, 0.0, 1).with_lighting(Lighting::Side),
+        "room" => base(Motion::Arms, 140, 4.0, 3)
+            .with_lighting(Lighting::Side)
+            .with_response(Response::WEBCAMS)
+            .with_room(RoomObjects {
+                furniture: true,
+                distractors: true,
+                pole: false,
+            }),
+        _ => return None,
     })
 }
 
@@ -162,6 +353,42 @@ impl SceneSpec {
         self.decoy = on;
         self
     }
+    pub fn with_lighting(mut self, lighting: Lighting) -> Self {
+        self.lighting = lighting;
+        self
+    }
+    pub fn with_room(mut self, room: RoomObjects) -> Self {
+        self.room = room;
+        self
+    }
+    pub fn with_response(mut self, response: Response) -> Self {
+        self.response = response;
+        self
+    }
+    pub fn with_person(mut self, person: Person) -> Self {
+        self.body.person = person;
+        self
+    }
+    /// Torso sway amplitude (metres side to side, half that forward and back) and yaw
+    /// amplitude (degrees about the vertical axis), both slow and smooth; 0, 0 = still.
+    pub fn with_torso_motion(mut self, sway: f64, yaw_deg: f64) -> Self {
+        self.body.sway = sway;
+        self.body.yaw_deg = yaw_deg;
+        self
+    }
+    pub fn with_rig(mut self, rig: Rig) -> Self {
+        self.rig = rig;
+        self
+    }
+    pub fn with_marker_radius(mut self, metres: f64) -> Self {
+        self.marker_radius = metres;
+        self
+    }
+
+    /// The scene at time `f` (frames at [`NOMINAL_FPS`]).
+    fn pose_at(&self, f: f64) -> motion::Pose {
+        motion::pose_at(self.motion, f, &self.body)
+    }
     /// No noise, no blur.
     pub fn clean(self) -> Self {
         self.with_noise(0.0).with_blur(1)
@@ -192,8 +419,8 @@ pub struct MarkerTruth {
     pub right_radius: f64,
 }
 
-fn look_at(centre: DVec3, fx: f64, cx: f64, cy: f64, k1: f64) -> Camera {
-    let z = (LOOK_AT - centre).normalize();
+fn look_at((centre, target): (DVec3, DVec3), fx: f64, cx: f64, cy: f64, k1: f64) -> Camera {
+    let z = (target - centre).normalize();
     let x = z.cross(DVec3::Y).normalize();
     let y = z.cross(x);
     let rotation = DMat3::from_cols(x, y, z).transpose();
@@ -213,12 +440,19 @@ fn look_at(centre: DVec3, fx: f64, cx: f64, cy: f64, k1: f64) -> Camera {
 /// mixes the two up fails.
 fn rig(spec: &SceneSpec) -> StereoCalibration {
     let s = f64::from(spec.width) / 640.0;
+    let f = s * spec.rig.focal_scale;
     let (w, h) = (f64::from(spec.width), f64::from(spec.height));
     StereoCalibration {
-        left: look_at(LEFT_CAMERA, 600.0 * s, w / 2.0, h / 2.0, spec.distortion),
+        left: look_at(
+            spec.rig.placement(true),
+            600.0 * f,
+            w / 2.0,
+            h / 2.0,
+            spec.distortion,
+        ),
         right: look_at(
-            RIGHT_CAMERA,
-            604.0 * s,
+            spec.rig.placement(false),
+            604.0 * f,
             w / 2.0 - 1.5 * s,
             h / 2.0 + 1.0 * s,
             spec.distortion,
@@ -232,9 +466,13 @@ pub struct Renderer {
     calibration: StereoCalibration,
     views: [raster::View; 2],
     world: Vec<raster::Prim>,
+    /// The room's static objects (world coordinates), drawn into the backgrounds.
+    statics: Vec<raster::Prim>,
     colors: [raster::Rgb; 6],
     markers: Vec<(String, [u8; 3])>,
     noise: Option<yuyv::Noise>,
+    /// Per-pixel vignetting gains (empty: none); the same for both cameras.
+    vignette: Vec<f32>,
 }
 
 impl Renderer {
@@ -259,27 +497,40 @@ impl Renderer {
         let colors = base.map(|c| c.map(f32::from));
         let decoy = spec.decoy.then_some(colors[0]);
         let blur = spec.blur_subframes > 1;
-        let view = |cam| raster::View::new(cam, spec.width, spec.height, spec.clutter, decoy, blur);
+        let statics = room::room_prims(spec.room, SHOULDER_COLOR, HAND_COLOR, spec.marker_radius);
+        let setting = raster::Setting {
+            clutter: spec.clutter,
+            decoy,
+            light: spec.lighting.light(),
+            statics: &statics,
+            marker_radius: spec.marker_radius,
+        };
+        let view = |cam| raster::View::new(cam, spec.width, spec.height, blur, &setting);
         let mut r = Renderer {
             spec: spec.clone(),
             calibration,
             views: [view(calibration.left), view(calibration.right)],
             world: Vec::with_capacity(16),
+            statics,
             colors,
             markers: Vec::new(),
             noise: (spec.noise > 0.0).then(|| yuyv::Noise::new(spec.noise)),
+            vignette: spec.response.vignette(spec.width, spec.height),
         };
         // What a user would pick: the median of the wholly visible pixels of the markers of
         // that colour in a noise-free frame 0 (both cameras), per channel. Markers of one
         // colour are pooled so that they get the same configured colour and so form one
         // same-colour group, as on a real rig.
-        let pose = motion::pose_at(spec.motion, spec.motion_time(0, 0, 1));
-        raster::world_prims(&pose, &mut r.world);
+        let pose = spec.pose_at(spec.motion_time(0, 0, 1));
+        raster::world_prims(&pose, spec.marker_radius, &mut r.world);
         let mut samples: [Vec<[u8; 3]>; 6] = Default::default();
-        for v in &mut r.views {
+        for c in 0..2 {
+            let grade = grade(spec, &r.vignette, c, 0);
+            let v = &mut r.views[c];
             v.draw(&r.world, &pose, &r.colors);
-            for (px, &id) in v.rgb.iter().zip(&v.id) {
+            for (i, (px, &id)) in v.rgb.iter().zip(&v.id).enumerate() {
                 if id & 31 == raster::SAMPLES {
+                    let px = grade.map_or(*px, |g| g.apply(i, *px));
                     samples[usize::from(id >> 5) - 1].push(px.map(yuyv::quantise));
                 }
             }
@@ -326,9 +577,11 @@ impl Renderer {
 
     /// Ground truth of every marker ([`ARM_MARKERS`] order) in `frame`.
     pub fn truth(&self, frame: usize) -> Vec<MarkerTruth> {
-        let pose = motion::pose_at(self.spec.motion, self.spec.motion_time(frame, 0, 1));
+        let pose = self.spec.pose_at(self.spec.motion_time(frame, 0, 1));
+        let radius = self.spec.marker_radius;
         let mut world = Vec::new();
-        raster::world_prims(&pose, &mut world);
+        raster::world_prims(&pose, radius, &mut world);
+        world.extend_from_slice(&self.statics);
         let (w, h) = (self.spec.width, self.spec.height);
         let cams = [self.calibration.left, self.calibration.right];
         ARM_MARKERS
@@ -337,8 +590,9 @@ impl Renderer {
             .map(|(k, &name)| {
                 let m = pose.markers[k];
                 let px = cams.map(|c| c.project(m).unwrap_or(DVec2::NAN));
-                let vis = cams.map(|c| raster::visible_fraction(&c, &world, &pose, k, w, h));
-                let rad = cams.map(|c| c.fx * MARKER_RADIUS / c.to_camera(m).z);
+                let vis =
+                    cams.map(|c| raster::visible_fraction(&c, &world, &pose, radius, k, w, h));
+                let rad = cams.map(|c| c.fx * radius / c.to_camera(m).z);
                 MarkerTruth {
                     name,
                     world: m,
@@ -373,8 +627,8 @@ impl Renderer {
     fn render_view(&mut self, c: usize, frame: usize, out: &mut [u8]) {
         let k = self.spec.blur_subframes.max(1);
         for s in 0..k {
-            let pose = motion::pose_at(self.spec.motion, self.spec.motion_time(frame, s, k));
-            raster::world_prims(&pose, &mut self.world);
+            let pose = self.spec.pose_at(self.spec.motion_time(frame, s, k));
+            raster::world_prims(&pose, self.spec.marker_radius, &mut self.world);
             let view = &mut self.views[c];
             view.draw(&self.world, &pose, &self.colors);
             if k > 1 {
@@ -394,8 +648,23 @@ impl Renderer {
                 c as u64,
             );
         }
-        yuyv::to_yuyv(img, self.noise.as_mut(), out);
+        let grade = grade(&self.spec, &self.vignette, c, frame);
+        yuyv::to_yuyv(img, grade.as_ref(), self.noise.as_mut(), out);
     }
+}
+
+/// Camera `c`'s grading of `frame` (`None` for ideal cameras).
+fn grade<'a>(
+    spec: &SceneSpec,
+    vignette: &'a [f32],
+    c: usize,
+    frame: usize,
+) -> Option<yuyv::Grade<'a>> {
+    let seconds = frame as f64 / f64::from(spec.fps.max(1));
+    (!spec.response.is_ideal()).then(|| yuyv::Grade {
+        vignette,
+        gains: spec.response.gains_at(c, seconds),
+    })
 }
 
 fn hex(c: [u8; 3]) -> String {

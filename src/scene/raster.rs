@@ -11,7 +11,7 @@
 
 use glam::{DVec2, DVec3};
 
-use super::motion::{Pose, BOARD_HALF, FOREARM, MARKER_RADIUS, UPPER_ARM};
+use super::motion::{sin_cos, Placement, Pose, BOARD_HALF, SHOULDER};
 use crate::stereo::Camera;
 
 pub type Rgb = [f32; 3];
@@ -25,11 +25,51 @@ const SS: usize = 4;
 /// Sub-samples per pixel.
 pub const SAMPLES: u8 = (SS * SS) as u8;
 
-/// Lighting: unit direction toward the light (world), near the cameras so a marker's
-/// shading is close to symmetric about its centre; ambient and diffuse weights.
-const LIGHT: DVec3 = DVec3::new(-0.15, 0.3, 1.0);
-const AMBIENT: f64 = 0.55;
-const DIFFUSE: f64 = 0.45;
+/// How the scene is lit: one directional light, Lambert shading with an ambient term, and
+/// on glossy surfaces a Blinn-Phong highlight (`specular * max(n.h, 0)^shininess` of full
+/// white, added where the surface faces the light).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Light {
+    /// Unit direction toward the light, world.
+    pub dir: DVec3,
+    pub ambient: f64,
+    pub diffuse: f64,
+    /// Highlight strength in units of full white (255 DN); 0 = no highlight.
+    pub specular: f64,
+    /// The Blinn-Phong exponent is `2^shininess_log2` (computed by squaring).
+    pub shininess_log2: u32,
+}
+
+impl Light {
+    /// Light from near the cameras, so a marker's shading is close to symmetric about its
+    /// centre; no highlight. What the original presets use.
+    pub fn front() -> Light {
+        Light {
+            dir: DVec3::new(-0.15, 0.3, 1.0).normalize(),
+            ambient: 0.55,
+            diffuse: 0.45,
+            specular: 0.0,
+            shininess_log2: 0,
+        }
+    }
+
+    /// A key light 45 degrees up and 50 degrees to the side (toward world +X, the image's
+    /// right) from the cameras' direction: a ball's lit side is up and right, its dark
+    /// side keeps the ambient 35 % of its colour, and glossy balls carry a white-ish
+    /// highlight about 0.3-0.4 radii up and right of the disk centre (the half vector of
+    /// light and view direction).
+    pub fn side() -> Light {
+        let (se, ce) = sin_cos(45f64.to_radians());
+        let (sa, ca) = sin_cos(50f64.to_radians());
+        Light {
+            dir: DVec3::new(ce * sa, se, ce * ca),
+            ambient: 0.35,
+            diffuse: 0.75,
+            specular: 0.55,
+            shininess_log2: 5,
+        }
+    }
+}
 
 /// The wall (plane z = WALL_Z) and the floor (y = 0), world metres.
 const WALL_Z: f64 = -1.0;
@@ -64,10 +104,18 @@ pub enum Shape {
     },
 }
 
+/// How a surface reflects: matte (Lambert only) or glossy (Lambert and a highlight).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Finish {
+    Matte,
+    Glossy,
+}
+
 #[derive(Clone, Copy, Debug)]
 pub struct Prim {
     pub shape: Shape,
     pub color: Rgb,
+    pub finish: Finish,
 }
 
 impl Shape {
@@ -167,39 +215,55 @@ impl Shape {
     }
 }
 
-/// The figure and the board in world coordinates (markers are drawn separately).
-pub fn world_prims(pose: &Pose, out: &mut Vec<Prim>) {
+/// The figure and the board in world coordinates (markers are drawn separately), for
+/// markers of radius `marker_radius`.
+pub fn world_prims(pose: &Pose, marker_radius: f64, out: &mut Vec<Prim>) {
     out.clear();
-    let axes = [DVec3::X, DVec3::Y, DVec3::Z];
-    let p = |shape: Shape, color: Rgb| Prim { shape, color };
+    let place = pose.placement;
+    let person = &pose.person;
+    // Width scale of torso and hips (1 for the default person).
+    let wide = person.shoulder_half_width / SHOULDER.x;
+    let at = |x: f64, y: f64, z: f64| place.apply(DVec3::new(x, y, z));
+    let p = |shape: Shape, color: Rgb| Prim {
+        shape,
+        color,
+        finish: Finish::Matte,
+    };
     out.push(p(
         Shape::Cuboid {
-            c: DVec3::new(0.0, 1.165, 0.0),
-            axes,
-            half: DVec3::new(0.15, 0.285, 0.07),
+            c: at(0.0, 1.165, 0.0),
+            axes: [DVec3::X, DVec3::Y, DVec3::Z].map(|a| place.rotate(a)),
+            half: DVec3::new(0.15 * wide, 0.285, 0.07),
         },
         SHIRT,
     ));
     out.push(p(
         Shape::Capsule {
-            a: DVec3::new(0.0, 1.45, 0.0),
-            b: DVec3::new(0.0, 1.53, 0.0),
+            a: at(0.0, 1.45, 0.0),
+            b: at(0.0, 1.53, 0.0),
             r: 0.05,
         },
         SKIN,
     ));
     out.push(p(
         Shape::Sphere {
-            c: DVec3::new(0.0, 1.64, 0.0),
+            c: at(0.0, 1.64, 0.0),
             r: 0.1,
         },
         SKIN,
     ));
     for side in [-1.0, 1.0] {
+        // The hips go with the torso; the feet stay where the person stands.
+        let foot = DVec3::new(0.11 * side * wide, 0.09, 0.0);
+        let foot = if place == Placement::IDENTITY {
+            foot
+        } else {
+            foot + DVec3::new(person.position.x, 0.0, person.position.z)
+        };
         out.push(p(
             Shape::Capsule {
-                a: DVec3::new(0.085 * side, 0.86, 0.0),
-                b: DVec3::new(0.11 * side, 0.09, 0.0),
+                a: at(0.085 * side * wide, 0.86, 0.0),
+                b: foot,
                 r: 0.065,
             },
             TROUSERS,
@@ -208,11 +272,11 @@ pub fn world_prims(pose: &Pose, out: &mut Vec<Prim>) {
     for i in [0, 3] {
         let m = &pose.markers[i..i + 3];
         for (s, e, r, len, color) in [
-            (m[0], m[1], UPPER_ARM_R, UPPER_ARM, SHIRT),
-            (m[1], m[2], FOREARM_R, FOREARM, SKIN),
+            (m[0], m[1], UPPER_ARM_R, person.upper_arm, SHIRT),
+            (m[1], m[2], FOREARM_R, person.forearm, SKIN),
         ] {
             let d = (e - s) / len;
-            let trim = MARKER_RADIUS + LIMB_GAP + r;
+            let trim = marker_radius + LIMB_GAP + r;
             out.push(p(
                 Shape::Capsule {
                     a: s + d * trim,
@@ -227,7 +291,7 @@ pub fn world_prims(pose: &Pose, out: &mut Vec<Prim>) {
         out.push(p(
             Shape::Cuboid {
                 c,
-                axes,
+                axes: [DVec3::X, DVec3::Y, DVec3::Z],
                 half: BOARD_HALF,
             },
             BOARD,
@@ -375,7 +439,10 @@ pub struct View {
     pub cam: Camera,
     width: usize,
     height: usize,
-    light: DVec3,
+    light: Light,
+    /// `light.dir` in camera coordinates.
+    light_dir: DVec3,
+    marker_radius: f64,
     rays: Vec<[f32; 3]>,
     bg: Vec<Rgb>,
     bg_depth: Vec<f32>,
@@ -393,15 +460,26 @@ pub struct View {
     dirty: [usize; 4],
 }
 
+/// What a view shows besides the figure: the wall's clutter, the decoy patch, the light and
+/// the room's static objects (world coordinates).
+pub struct Setting<'a> {
+    pub clutter: bool,
+    pub decoy: Option<Rgb>,
+    pub light: Light,
+    pub statics: &'a [Prim],
+    /// Radius of the marker spheres, metres.
+    pub marker_radius: f64,
+}
+
 impl View {
-    pub fn new(
-        cam: Camera,
-        width: u32,
-        height: u32,
-        clutter: bool,
-        decoy: Option<Rgb>,
-        blur: bool,
-    ) -> View {
+    pub fn new(cam: Camera, width: u32, height: u32, blur: bool, setting: &Setting) -> View {
+        let Setting {
+            clutter,
+            decoy,
+            light,
+            statics,
+            marker_radius,
+        } = *setting;
         let (w, h) = (width as usize, height as usize);
         let n = w * h;
         let mut rays = Vec::with_capacity(n);
@@ -418,11 +496,13 @@ impl View {
                 bg_depth.push(t);
             }
         }
-        View {
+        let mut view = View {
             cam,
             width: w,
             height: h,
-            light: cam.rotation * LIGHT.normalize(),
+            light,
+            light_dir: cam.rotation * light.dir,
+            marker_radius,
             rays,
             rgb: bg.clone(),
             depth: bg_depth.clone(),
@@ -432,7 +512,83 @@ impl View {
             acc: if blur { vec![[0.0; 3]; n] } else { Vec::new() },
             prims: Vec::with_capacity(16),
             dirty: [0; 4],
+        };
+        if !statics.is_empty() {
+            view.bake(statics, clutter, decoy);
         }
+        view
+    }
+
+    /// Draws the room's static objects (world coordinates) into the background, shaded,
+    /// with 4x4-supersampled edges where a pixel's neighbours show another object.
+    #[allow(clippy::needless_range_loop)] // four per-pixel buffers indexed together
+    fn bake(&mut self, statics: &[Prim], clutter: bool, decoy: Option<Rgb>) {
+        let prims: Vec<Prim> = statics
+            .iter()
+            .map(|p| Prim {
+                shape: p.shape.to_camera(&self.cam),
+                ..*p
+            })
+            .collect();
+        let n = self.width * self.height;
+        let mut which = vec![0u16; n];
+        for (k, prim) in prims.iter().enumerate() {
+            let Some([x0, y0, x1, y1]) = self.shape_box(&prim.shape) else {
+                continue;
+            };
+            for y in y0..y1 {
+                for i in y * self.width + x0..y * self.width + x1 {
+                    let d = DVec3::from(self.rays[i].map(f64::from));
+                    if let Some(t) = prim.shape.hit(d) {
+                        if (t as f32) < self.bg_depth[i] {
+                            self.bg_depth[i] = t as f32;
+                            let nrm = prim.shape.normal(d * t);
+                            self.bg[i] = self.shade(nrm, -d, prim.color, prim.finish);
+                            which[i] = k as u16 + 1;
+                        }
+                    }
+                }
+            }
+        }
+        // Edges: the mean of 16 sub-pixel rays, each through the wall/floor and the objects.
+        let origin = self.cam.centre();
+        let to_world = self.cam.rotation.transpose();
+        let (w, h) = (self.width, self.height);
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let edge = (x > 0 && which[i - 1] != which[i])
+                    || (x + 1 < w && which[i + 1] != which[i])
+                    || (y > 0 && which[i - w] != which[i])
+                    || (y + 1 < h && which[i + w] != which[i]);
+                if !edge {
+                    continue;
+                }
+                let mut sum = [0.0f32; 3];
+                for sy in 0..SS {
+                    for sx in 0..SS {
+                        let u = x as f64 + (sx as f64 + 0.5) / SS as f64 - 0.5;
+                        let v = y as f64 + (sy as f64 + 0.5) / SS as f64 - 0.5;
+                        let d = ray(&self.cam, u, v);
+                        let (mut c, t_bg) = background(origin, to_world * d, clutter, decoy);
+                        let mut best = f64::from(t_bg);
+                        for prim in &prims {
+                            if let Some(t) = prim.shape.hit(d).filter(|&t| t < best) {
+                                best = t;
+                                let nrm = prim.shape.normal(d * t);
+                                c = self.shade(nrm, -d, prim.color, prim.finish);
+                            }
+                        }
+                        for ch in 0..3 {
+                            sum[ch] += c[ch];
+                        }
+                    }
+                }
+                self.bg[i] = sum.map(|v| v / (SS * SS) as f32);
+            }
+        }
+        self.rgb.copy_from_slice(&self.bg);
+        self.depth.copy_from_slice(&self.bg_depth);
     }
 
     fn mark(&mut self, [x0, y0, x1, y1]: [usize; 4]) {
@@ -456,20 +612,34 @@ impl View {
         self.dirty = [0; 4];
     }
 
-    fn shade(&self, n: DVec3, c: Rgb) -> Rgb {
-        let k = (AMBIENT + DIFFUSE * n.dot(self.light).max(0.0)) as f32;
-        c.map(|v| v * k)
+    /// The colour `c` of a surface with unit normal `n` seen from unit direction `v`
+    /// (surface toward the camera), both in camera coordinates.
+    fn shade(&self, n: DVec3, v: DVec3, c: Rgb, finish: Finish) -> Rgb {
+        let l = &self.light;
+        let ndl = n.dot(self.light_dir).max(0.0);
+        let k = (l.ambient + l.diffuse * ndl) as f32;
+        if finish == Finish::Matte || l.specular == 0.0 || ndl == 0.0 {
+            return c.map(|x| x * k);
+        }
+        let h = (self.light_dir + v).normalize();
+        let mut s = n.dot(h).max(0.0);
+        for _ in 0..l.shininess_log2 {
+            s *= s;
+        }
+        let white = (l.specular * s * 255.0) as f32;
+        c.map(|x| x * k + white)
     }
 
-    /// Pixel rectangle `(x0, y0, x1, y1)` (exclusive ends) holding the projection of the
-    /// camera-frame sphere `(c, r)`, with a 3 px margin; `None` if wholly behind.
-    fn pixel_box(&self, c: DVec3, r: f64) -> Option<[usize; 4]> {
-        let (w, h) = (self.width, self.height);
+    /// Pixel bounds `[u0, v0, u1, v1]` (not clipped to the image) of the projection of the
+    /// camera-frame sphere `(c, r)`, with a 3 px margin (4 at the far ends); unbounded if it
+    /// reaches the near plane, `None` if wholly behind it.
+    fn sphere_bounds(&self, c: DVec3, r: f64) -> Option<[f64; 4]> {
         if c.z + r <= NEAR {
             return None;
         }
         if c.z - r <= NEAR {
-            return Some([0, 0, w, h]);
+            let inf = f64::INFINITY;
+            return Some([-inf, -inf, inf, inf]);
         }
         let (zn, zf) = (c.z - r, c.z + r);
         let lo = |v: f64| v / if v < 0.0 { zn } else { zf };
@@ -506,21 +676,15 @@ impl View {
             add(x0, 0.0);
             add(x1, 0.0);
         }
-        let clampx = |v: f64| (v.max(0.0) as usize).min(w);
-        let clampy = |v: f64| (v.max(0.0) as usize).min(h);
-        let b = [
-            clampx(u0 - 3.0),
-            clampy(v0 - 3.0),
-            clampx(u1 + 4.0),
-            clampy(v1 + 4.0),
-        ];
-        (b[0] < b[2] && b[1] < b[3]).then_some(b)
+        Some([u0 - 3.0, v0 - 3.0, u1 + 4.0, v1 + 4.0])
     }
 
-    /// Pixel rectangle holding a shape's projection: the union of the boxes of the spheres
-    /// (or points) whose convex hull it is.
+    /// Pixel rectangle `(x0, y0, x1, y1)` (exclusive ends) holding a shape's projection:
+    /// the union of the bounds of the spheres (or points) whose convex hull it is, clipped
+    /// to the image; `None` if it misses the image. (The union is taken before clipping, so
+    /// a limb whose far end leaves the image is still drawn to the image's edge.)
     fn shape_box(&self, shape: &Shape) -> Option<[usize; 4]> {
-        let union = |a: Option<[usize; 4]>, b: Option<[usize; 4]>| match (a, b) {
+        let union = |a: Option<[f64; 4]>, b: Option<[f64; 4]>| match (a, b) {
             (Some(a), Some(b)) => Some([
                 a[0].min(b[0]),
                 a[1].min(b[1]),
@@ -530,9 +694,9 @@ impl View {
             (a, None) => a,
             (None, b) => b,
         };
-        match *shape {
-            Shape::Sphere { c, r } => self.pixel_box(c, r),
-            Shape::Capsule { a, b, r } => union(self.pixel_box(a, r), self.pixel_box(b, r)),
+        let bounds = match *shape {
+            Shape::Sphere { c, r } => self.sphere_bounds(c, r),
+            Shape::Capsule { a, b, r } => union(self.sphere_bounds(a, r), self.sphere_bounds(b, r)),
             Shape::Cuboid { c, axes, half } => {
                 let mut bb = None;
                 for i in 0..8 {
@@ -542,11 +706,20 @@ impl View {
                         + axes[1] * (half.y * s(2))
                         + axes[2] * (half.z * s(4));
                     // 1 mm spheres: the corners, plus a margin for edges bowed by distortion.
-                    bb = union(bb, self.pixel_box(p, 0.001));
+                    bb = union(bb, self.sphere_bounds(p, 0.001));
                 }
                 bb
             }
-        }
+        }?;
+        let clampx = |v: f64| (v.max(0.0) as usize).min(self.width);
+        let clampy = |v: f64| (v.max(0.0) as usize).min(self.height);
+        let b = [
+            clampx(bounds[0]),
+            clampy(bounds[1]),
+            clampx(bounds[2]),
+            clampy(bounds[3]),
+        ];
+        (b[0] < b[2] && b[1] < b[3]).then_some(b)
     }
 
     fn draw_prim(&mut self, prim: &Prim) {
@@ -561,7 +734,8 @@ impl View {
                 if let Some(t) = prim.shape.hit(d) {
                     if (t as f32) < self.depth[i] {
                         self.depth[i] = t as f32;
-                        self.rgb[i] = self.shade(prim.shape.normal(d * t), prim.color);
+                        let n = prim.shape.normal(d * t);
+                        self.rgb[i] = self.shade(n, -d, prim.color, prim.finish);
                         self.id[i] = 0;
                     }
                 }
@@ -575,8 +749,10 @@ impl View {
         let Some(c) = self.cam.project(world).filter(|_| pc.z > NEAR) else {
             return;
         };
-        let rho = self.cam.fx * MARKER_RADIUS / pc.z;
+        let radius = self.marker_radius;
+        let rho = self.cam.fx * radius / pc.z;
         let dist = pc.length();
+        let view_dir = -pc / dist;
         let (w, h) = (self.width as f64, self.height as f64);
         let x0 = (c.x - rho - 1.0).floor().clamp(0.0, w) as usize;
         let x1 = (c.x + rho + 2.0).floor().clamp(0.0, w) as usize;
@@ -586,8 +762,7 @@ impl View {
         let half_diag = std::f64::consts::FRAC_1_SQRT_2;
         let inner = (rho - half_diag).max(0.0);
         let outer = rho + half_diag;
-        let depth_at =
-            |d2: f64| (dist - MARKER_RADIUS * (1.0 - d2 / (rho * rho)).max(0.0).sqrt()) as f32;
+        let depth_at = |d2: f64| (dist - radius * (1.0 - d2 / (rho * rho)).max(0.0).sqrt()) as f32;
         for y in y0..y1 {
             for x in x0..x1 {
                 let i = y * self.width + x;
@@ -629,7 +804,7 @@ impl View {
                     q
                 };
                 let n = DVec3::new(q.x, q.y, -(1.0 - q.length_squared()).max(0.0).sqrt());
-                let lit = self.shade(n, color);
+                let lit = self.shade(n, view_dir, color, Finish::Glossy);
                 let a = visible as f32 / (SS * SS) as f32;
                 let px = &mut self.rgb[i];
                 for ch in 0..3 {
@@ -651,6 +826,7 @@ impl View {
         prims.extend(world.iter().map(|p| Prim {
             shape: p.shape.to_camera(&self.cam),
             color: p.color,
+            finish: p.finish,
         }));
         for p in &prims {
             self.draw_prim(p);
@@ -693,6 +869,7 @@ pub fn visible_fraction(
     cam: &Camera,
     world: &[Prim],
     pose: &Pose,
+    marker_radius: f64,
     k: usize,
     width: u32,
     height: u32,
@@ -700,13 +877,13 @@ pub fn visible_fraction(
     let disk = |m: DVec3| {
         let pc = cam.to_camera(m);
         let c = cam.project(m).filter(|_| pc.z > NEAR)?;
-        Some((c, cam.fx * MARKER_RADIUS / pc.z, pc.length()))
+        Some((c, cam.fx * marker_radius / pc.z, pc.length()))
     };
     let Some((c, rho, dist)) = disk(pose.markers[k]) else {
         return 0.0;
     };
     let depth = |d2: f64, rho: f64, dist: f64| {
-        dist - MARKER_RADIUS * (1.0 - d2 / (rho * rho)).max(0.0).sqrt()
+        dist - marker_radius * (1.0 - d2 / (rho * rho)).max(0.0).sqrt()
     };
     let prims: Vec<Shape> = world.iter().map(|p| p.shape.to_camera(cam)).collect();
     let others: Vec<(DVec2, f64, f64)> = (0..6)
