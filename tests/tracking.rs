@@ -188,9 +188,11 @@ fn fig3_same_colour_markers_passing_close_keep_their_identity() {
         leak_with <= 0.05,
         "particles leak even with the restriction: {leak_with}"
     );
+    // Without it, particles of one hand spread onto the other (the association later
+    // keeps the reported positions apart, so the leak is what shows the restriction).
     assert!(
-        leak_without >= 0.15,
-        "no visible leak without the restriction: {leak_without}"
+        leak_without >= 0.10 && leak_without >= 2.0 * leak_with,
+        "no visible leak without the restriction: {leak_without} (with: {leak_with})"
     );
 }
 

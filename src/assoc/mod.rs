@@ -157,6 +157,8 @@ impl Verdict {
 
 /// Frames a marker's last 3D position predicts it (with its velocity) for the checks.
 const PREDICT_FRAMES: u64 = 20;
+/// How far a marker out of sight may have gone per frame, metres (2.4 m/s at 30 fps).
+const REACH_PER_FRAME_M: f64 = 0.08;
 /// A view seen alone with nothing to check it against is dropped after this many frames.
 const ALONE_FRAMES: u16 = 30;
 /// Views that disagree with nothing to say which is wrong are dropped after this many
@@ -497,12 +499,14 @@ impl Assoc {
             return None;
         }
         let dt = dt as f64;
-        // A reversal at full speed misses constant velocity by twice the step; a marker
-        // out of sight for a while may have gone anywhere within reach.
+        // Constant velocity for up to two frames; a reversal at full speed misses it by
+        // twice the step. Beyond that the marker may have gone anywhere within reach of a
+        // hand's top speed.
         let speed = m.vel.length();
-        let tol = (0.08 + 2.2 * speed + 0.04 * (dt - 1.0)).min(0.8);
+        let ahead = dt.min(2.0);
+        let tol = (0.06 + 1.5 * speed * ahead + REACH_PER_FRAME_M * (dt - 1.0)).min(1.0);
         Some(Near {
-            point: p + m.vel * dt.min(3.0),
+            point: p + m.vel * ahead,
             tol,
         })
     }
@@ -786,6 +790,7 @@ impl Assoc {
         }
     }
 
+    /// A triangulated point of marker `i` this frame: its position and velocity.
     fn remember(&mut self, i: usize, x: DVec3) {
         let frame = self.frame;
         let m = &mut self.memory[i];
@@ -793,7 +798,7 @@ impl Assoc {
         m.vel = match m.world {
             Some(p) if (1..=3).contains(&dt) => {
                 let v = (x - p) / dt as f64;
-                v * 0.7 + m.vel * 0.3
+                v * 0.6 + m.vel * 0.4
             }
             _ => DVec3::ZERO,
         };
@@ -806,7 +811,12 @@ impl Assoc {
         let (origin, dir) = ray(camera(cal, side), p);
         let (shells, near) = self.constraints(i);
         if let Some((t, _)) = best_on_ray(origin, dir, DEPTH_RANGE, &shells, near) {
-            self.remember(i, origin + dir * t);
+            // The depth on one ray is what the constraints make it: keep the position, not
+            // a velocity from it.
+            let m = &mut self.memory[i];
+            m.world = Some(origin + dir * t);
+            m.vel *= 0.5;
+            m.at = self.frame;
         }
     }
 }

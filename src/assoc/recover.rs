@@ -246,7 +246,17 @@ impl Assoc {
             cost += (k.ln() / RADIUS_FACTOR.ln()).powi(2);
         }
         let (shells, near) = self.constraints(i);
-        cost += constraint_cost(&p.point, &shells, near, 1.0)?;
+        cost += constraint_cost(&p.point, &shells, None, 1.0)?;
+        if let Some(n) = near {
+            // With a segment to a neighbour the prediction only ranks the candidates (a
+            // biased track before the loss may have given it a wrong velocity); alone it
+            // rules out the unreachable.
+            match constraint_cost(&p.point, &[], Some(n), 1.0) {
+                Some(c) => cost += c,
+                None if shells.is_empty() => return None,
+                None => cost += 4.0,
+            }
+        }
         Some(cost)
     }
 

@@ -53,6 +53,9 @@ impl CameraTracker {
 
         let mut sum: u64 = 0;
         let mut low = 0usize;
+        // The prediction: the particles' mean after the motion step, before the colours
+        // weigh them.
+        let (mut px_sum, mut py_sum) = (0i64, 0i64);
         for (pt, w) in m.particles.iter_mut().zip(m.weights.iter_mut()) {
             if predict {
                 let [nx, ny, nvx, nvy] = noise4(rng, m.pos_mult, m.vel_mult);
@@ -61,6 +64,8 @@ impl CameraTracker {
                 pt.vx += nvx;
                 pt.vy += nvy;
             }
+            px_sum += pt.x as i64;
+            py_sum += pt.y as i64;
             // Pixels outside the group's colour region (the quantised table says so; beyond
             // ~region_sigmas σ, where eq. (1) is under 4 % of its peak) weigh 0 without the
             // HSV conversion.
@@ -104,8 +109,13 @@ impl CameraTracker {
             x: div_round(sx, sum as i64) as i32,
             y: div_round(sy, sum as i64) as i32,
         };
+        let n_i = m.particles.len() as i64;
+        let predicted = Point {
+            x: div_round(px_sum, n_i) as i32,
+            y: div_round(py_sum, n_i) as i32,
+        };
         let region = if m.p.refine {
-            refine(m, table, frame, centroid, &siblings)
+            refine(m, table, frame, centroid, predicted, &siblings)
         } else {
             Region::default()
         };
@@ -163,23 +173,33 @@ pub(super) struct Region {
 }
 
 /// The centre of the marker's colour region around `c`, in a window of 1.5 marker radii
-/// plus 3 px. Each pixel of the marker's colour (nearer `c` than any same-colour sibling)
-/// gets a membership from 1 (within 0.6 of the region's colour distance) down to 0 at its
-/// edge, so an edge pixel half covered by the ball counts about half; pixels inside a
-/// row's run (between its first and last pixel of membership ≥ ½) count 1 whatever their
-/// colour. The centre is the membership-weighted centroid.
+/// plus 3 px.
+///
+/// 1. Each pixel of the marker's colour (nearer `c` than any same-colour sibling) gets a
+///    membership from 1 (within 0.6 of the region's colour distance) down to 0 at its
+///    edge, so an edge pixel half covered by the ball counts about half; pixels inside a
+///    row's run (between its first and last pixel of membership ≥ ½) count 1 whatever
+///    their colour: a specular highlight, too pale to be the colour, leaves no hole.
+/// 2. The centre is found by mean shift with a flat kernel of the marker's radius + 2 px
+///    (its edge a one-pixel ramp), three steps from the filter's prediction `start` (the
+///    particles' mean after the motion step): a same-coloured object that touches the ball
+///    in this view pulls it little, where a centroid of both would sit between them. If
+///    the kernel holds under 40 % of a disk there (an abrupt reversal), the steps start
+///    from the membership-weighted centroid of the whole window instead.
+/// 3. The radius follows the area within 1.3 radii + 1 px of the centre, changing by at
+///    most a quarter per frame.
 ///
 /// Every pixel well inside the colour region weighs the same, so a ball lit from one side,
 /// darker on the other, is not pulled toward its lit side (a likelihood-weighted centroid
-/// is: the lit side matches the set colour better), and filling the rows closes the hole
-/// a specular highlight (too pale to be the colour) leaves inside the disk. The marker's
-/// radius is updated from the region's area. Cost: one table load per window pixel, an
-/// HSV conversion for those the table passes.
+/// is: the lit side matches the set colour better). Integer arithmetic throughout. Cost:
+/// one table load per window pixel, an HSV conversion for those the table passes, and two
+/// passes over the window's marked pixels.
 fn refine<T: AsRef<[u8]>>(
     m: &mut MarkerTrack,
     table: &RegionTable,
     frame: &YuyvFrame<T>,
     c: Point,
+    start: Point,
     siblings: &[Point],
 ) -> Region {
     let bit = 1u16 << m.group;
@@ -191,10 +211,13 @@ fn refine<T: AsRef<[u8]>>(
     // its edge, so a pixel half covered by the marker counts about half.
     let core2 = ((m.region_d2 as u64 * CORE_SHARE_SQ_256) >> 8) as u32;
     let ramp = (m.region_d2 - core2).max(1);
-    let (mut area, mut sw, mut sx, mut sy) = (0u32, 0u64, 0i64, 0i64);
-    let (mut ring_px, mut ring_hit) = (0u32, 0u32);
-    let mut weights = [0u16; 2 * MAX_WINDOW as usize + 1];
-    for y in (cy - r).max(0)..=(cy + r).min(frame.height() as i32 - 1) {
+    const SIDE: usize = 2 * MAX_WINDOW as usize + 1;
+    let mut grid = [0u16; SIDE * SIDE];
+    let (ox, oy) = (cx - r, cy - r);
+    let (mut ring_px, mut ring_hit, mut marked) = (0u32, 0u32, 0u32);
+    let mut weights = [0u16; SIDE];
+    let (y0, y1) = ((cy - r).max(0), (cy + r).min(frame.height() as i32 - 1));
+    for y in y0..=y1 {
         let row = frame.row(y as u32);
         let dy = y - cy;
         // The window's chord on this row.
@@ -240,36 +263,118 @@ fn refine<T: AsRef<[u8]>>(
                 last = last.max(x);
             }
         }
+        let g = (y - oy) as usize * SIDE;
         for x in x0..=x1 {
-            let mut w = weights[(x - x0) as usize] as u64;
+            let mut w = weights[(x - x0) as usize];
             if x > first && x < last {
                 w = 256; // inside the row's run: a highlight or noise hole, filled
             }
-            if w != 0 {
-                sw += w;
-                sx += w as i64 * x as i64;
-                sy += w as i64 * y as i64;
-                area += u32::from(w >= 128);
-            }
+            grid[g + (x - ox) as usize] = w;
+            marked += u32::from(w != 0);
         }
     }
     let ring = (ring_hit * 255).checked_div(ring_px).unwrap_or(0) as u8;
-    if area < m.p.min_region_px.div_ceil(2) {
+    if marked < m.p.min_region_px.div_ceil(2) {
         return Region {
             centre: None,
-            area,
+            area: marked,
             ring,
         };
     }
-    m.radius_q8 = radius_of_area(area).max(256);
+    // Mean shift from the prediction; from the window's centroid if that misses.
+    let (xa, xb) = ((cx - r).max(0), (cx + r).min(frame.width() as i32 - 1));
+    let kernel = m.radius_q8.max(256) + 2 * 256;
+    let window = [xa, y0, xb, y1, ox, oy];
+    // A full disk's weight: π r² pixels of 256 (r in Q8: r² · 804 / 65536 · 256).
+    let disk_w = (m.radius_q8.max(256) as i64).pow(2) * 804 / 256 / 256;
+    let mut centre = start;
+    let mut held = 0;
+    for _ in 0..3 {
+        let Some((next, w)) = shift(&grid, window, Some((centre, kernel))) else {
+            break;
+        };
+        centre = next;
+        held = w;
+    }
+    if held * 10 < disk_w * 4 {
+        centre = Point {
+            x: cx << 8,
+            y: cy << 8,
+        };
+        if let Some((whole, _)) = shift(&grid, window, None) {
+            centre = whole;
+        }
+        for _ in 0..2 {
+            let Some((next, _)) = shift(&grid, window, Some((centre, kernel))) else {
+                break;
+            };
+            centre = next;
+        }
+    }
+    // The radius from the area around the centre, changing slowly.
+    let reach = (m.radius_q8.max(256) as i64 * 13 / 10 + 256).min((r as i64) << 8);
+    let mut area = 0u32;
+    for y in y0..=y1 {
+        let g = (y - oy) as usize * SIDE;
+        for x in xa..=xb {
+            if grid[g + (x - ox) as usize] >= 128 && centre.dist2(x << 8, y << 8) <= reach * reach {
+                area += 1;
+            }
+        }
+    }
+    let measured = radius_of_area(area).max(256);
+    let old = m.radius_q8.max(256);
+    m.radius_q8 = measured.clamp(old * 4 / 5, old * 5 / 4);
     Region {
-        centre: Some(Point {
-            x: div_round(sx * 256, sw as i64) as i32,
-            y: div_round(sy * 256, sw as i64) as i32,
-        }),
+        centre: Some(centre),
         area,
         ring,
     }
+}
+
+/// One mean-shift step over the membership `grid` (`window` = `[x0, y0, x1, y1, ox, oy]`:
+/// the pixels to visit and the grid's origin): the weighted centroid of the pixels within
+/// the kernel `(centre, radius)` (Q8; its edge a one-pixel ramp), or of all pixels for
+/// `None`, and the weight it held. `None` if it held nothing.
+fn shift(grid: &[u16], window: [i32; 6], kernel: Option<(Point, i32)>) -> Option<(Point, i64)> {
+    const SIDE: usize = 2 * MAX_WINDOW as usize + 1;
+    let [xa, y0, xb, y1, ox, oy] = window;
+    let (mut sw, mut sx, mut sy) = (0i64, 0i64, 0i64);
+    for y in y0..=y1 {
+        let g = (y - oy) as usize * SIDE;
+        for x in xa..=xb {
+            let w = grid[g + (x - ox) as usize] as i64;
+            if w == 0 {
+                continue;
+            }
+            let w = match kernel {
+                None => w,
+                Some((c, k)) => {
+                    let d = c.dist2(x << 8, y << 8);
+                    let (lo, hi) = ((k - 128) as i64, (k + 128) as i64);
+                    if d >= hi * hi {
+                        continue;
+                    } else if d > lo * lo {
+                        w * (hi - (d as u64).isqrt() as i64) / 256
+                    } else {
+                        w
+                    }
+                }
+            };
+            sw += w;
+            sx += w * x as i64;
+            sy += w * y as i64;
+        }
+    }
+    (sw > 0).then(|| {
+        (
+            Point {
+                x: div_round(sx * 256, sw) as i32,
+                y: div_round(sy * 256, sw) as i32,
+            },
+            sw,
+        )
+    })
 }
 
 /// Systematic resampling: `n` evenly spaced pointers into the cumulative weights, one
