@@ -243,7 +243,9 @@ impl Pipeline {
     pub fn set_color(&mut self, i: usize, rgb: [u8; 3]) -> Result<(), NoSuchMarker> {
         self.left.set_color(i, rgb)?;
         let table = self.left.region_table().clone();
-        self.right.set_color_sharing(i, rgb, table)
+        self.right.set_color_sharing(i, rgb, table)?;
+        self.assoc.colors_changed(&self.left);
+        Ok(())
     }
 
     /// The association stage (its body model, scan counts).

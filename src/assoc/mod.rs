@@ -43,7 +43,9 @@ mod tests;
 use glam::{DVec2, DVec3};
 use heapless::Vec as HVec;
 
-use crate::body::{best_on_ray, BodyModel, Near, PointEstimate, Shell, ARM_MARKERS, SEGMENTS};
+use crate::body::{
+    best_on_ray, BodyModel, Near, PointEstimate, Shell, ARM_MARKERS, SEGMENTS, STEREO_SIGMAS,
+};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
 use crate::track::{CameraTracker, MarkerSpec, Point, MAX_MARKERS};
@@ -69,7 +71,7 @@ impl Default for AssocParams {
             max_reprojection_px: 4.0,
             ball_radius_m: 0.0225,
             confirm_frames: 3,
-            pixel_sigma: 0.7,
+            pixel_sigma: 0.35,
         }
     }
 }
@@ -167,6 +169,9 @@ const UNDECIDED_FRAMES: u8 = 2;
 /// A view whose ring (see `track::MarkerView::ring`) is above this sits in a large region of
 /// its colour.
 const RING_MAX: u8 = 150;
+/// Most known distractors kept (see [`Assoc::distractors`]).
+const MAX_DISTRACTORS: usize = 16;
+
 /// Nearest and farthest a marker may be from a camera, metres.
 const DEPTH_RANGE: (f64, f64) = (0.3, 12.0);
 
@@ -239,6 +244,10 @@ pub struct Assoc {
     order: [u8; MAX_MARKERS],
     started: bool,
     body: Option<BodyModel>,
+    /// Colour group of each marker (as the trackers group them at the start).
+    group: [usize; MAX_MARKERS],
+    /// Balls of a marker colour seen standing in the room at the start: `(group, centre)`.
+    distractors: HVec<(usize, DVec3), MAX_DISTRACTORS>,
     memory: [Memory; MAX_MARKERS],
     work: [Work; MAX_MARKERS],
     verdicts: [Verdict; MAX_MARKERS],
@@ -278,6 +287,8 @@ impl Assoc {
             order,
             started: false,
             body: None,
+            group: [0; MAX_MARKERS],
+            distractors: HVec::new(),
             memory: [Memory::default(); MAX_MARKERS],
             work: [Work::default(); MAX_MARKERS],
             verdicts: [Verdict::SEARCHING; MAX_MARKERS],
@@ -295,6 +306,16 @@ impl Assoc {
     /// This person's segment lengths, once tracking has started.
     pub fn body(&self) -> Option<&BodyModel> {
         self.body.as_ref()
+    }
+
+    /// The trackers' colour groups changed (a marker got a new colour): the groups are
+    /// read again and the distractors seen at the start, which were of the old colours,
+    /// forgotten.
+    pub fn colors_changed(&mut self, tracker: &CameraTracker) {
+        for i in 0..self.n {
+            self.group[i] = tracker.group_of(i).unwrap_or(0);
+        }
+        self.distractors.clear();
     }
 
     /// Whether the T-pose was found and the trackers started.
@@ -624,7 +645,9 @@ impl Assoc {
                     continue;
                 }
                 let Some(e) = self.work[j].est else { continue };
-                let tol = body.tolerance(s) + 3.0 * e.sigma_lateral.max(e.sigma_depth * 0.5);
+                // The neighbour's own uncertainty, in the direction that is not known yet.
+                let tol =
+                    body.tolerance(s) + STEREO_SIGMAS * e.sigma_lateral.max(e.sigma_depth * 0.5);
                 let _ = shells.push(Shell {
                     centre: e.x,
                     radius: body.lengths[s],

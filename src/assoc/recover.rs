@@ -5,7 +5,7 @@ use glam::DVec3;
 
 use super::start::Pairing;
 use super::{camera, in_depth_range, ray, Assoc, Side, DEPTH_RANGE};
-use crate::body::{Near, PointEstimate, Shell};
+use crate::body::{Near, PointEstimate, Shell, STEREO_SIGMAS};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
 use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN};
@@ -17,6 +17,15 @@ const RADIUS_FACTOR: f64 = 2.0;
 
 /// Margin added around a predicted search window, pixels.
 const WINDOW_MARGIN_PX: f64 = 8.0;
+
+/// A recovery candidate this close to a known distractor (plus its depth σ) is that
+/// distractor, metres.
+const DISTRACTOR_M: f64 = 0.05;
+
+/// A lost marker is found again only within this distance of where it was last seen, plus
+/// [`REACH_PER_FRAME_M`] per frame since (a hand at 3 m/s), metres.
+const REACH_M: f64 = 0.12;
+const REACH_PER_FRAME_M: f64 = 0.1;
 
 /// Passes over the lost markers per frame: a marker found in one pass gives its
 /// neighbours a segment to be checked against in the next.
@@ -245,6 +254,25 @@ impl Assoc {
             }
             cost += (k.ln() / RADIUS_FACTOR.ln()).powi(2);
         }
+        // A ball of the marker's colour that stood still in the room at the start is not
+        // the marker (it was there while the marker was elsewhere).
+        let g = self.group[i];
+        if self
+            .distractors
+            .iter()
+            .any(|&(dg, x)| dg == g && x.distance(p.world) <= DISTRACTOR_M + p.point.sigma_depth)
+        {
+            return None;
+        }
+        // Out of reach of where it was last seen (whatever its velocity was).
+        let m = &self.memory[i];
+        if let Some(last) = m.world {
+            let dt = self.frame.saturating_sub(m.at) as f64;
+            let reach = REACH_M + REACH_PER_FRAME_M * dt + STEREO_SIGMAS * p.point.sigma_depth;
+            if last.distance(p.world) > reach {
+                return None;
+            }
+        }
         let (shells, near) = self.constraints(i);
         cost += constraint_cost(&p.point, &shells, None, 1.0)?;
         if let Some(n) = near {
@@ -356,7 +384,7 @@ impl Assoc {
 }
 
 /// `Σ (residual / tol)²` of a point against the shells and the prediction, each `tol`
-/// widened by [`SIGMAS`] σ of the point's own stereo uncertainty along the residual, or
+/// widened by [`STEREO_SIGMAS`] σ of the point's own stereo uncertainty along the residual, or
 /// `None` if one term is over `limit²`.
 pub(super) fn constraint_cost(
     p: &PointEstimate,
@@ -368,7 +396,7 @@ pub(super) fn constraint_cost(
     let mut cost = 0.0;
     for s in shells {
         let d = x - s.centre;
-        let tol = s.tol + SIGMAS * p.sigma_along(d.normalize_or(DVec3::X));
+        let tol = s.tol + STEREO_SIGMAS * p.sigma_along(d.normalize_or(DVec3::X));
         let r = (d.length() - s.radius) / tol;
         if r.abs() > limit {
             return None;
@@ -377,7 +405,7 @@ pub(super) fn constraint_cost(
     }
     if let Some(n) = near {
         let d = x - n.point;
-        let tol = n.tol + SIGMAS * p.sigma_along(d.normalize_or(DVec3::X));
+        let tol = n.tol + STEREO_SIGMAS * p.sigma_along(d.normalize_or(DVec3::X));
         let r = d.length() / tol;
         if r > limit {
             return None;
@@ -386,6 +414,3 @@ pub(super) fn constraint_cost(
     }
     Some(cost)
 }
-
-/// Checks allow this many σ of a point's stereo uncertainty on top of their tolerance.
-const SIGMAS: f64 = 2.0;

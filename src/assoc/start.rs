@@ -224,6 +224,23 @@ impl Assoc {
                 ..Work::default()
             };
         }
+        // What else of the markers' colours stands in the room: pairs of regions no marker
+        // uses, consistent in both views and ball-sized.
+        self.distractors.clear();
+        for (g, list) in cands.iter().enumerate().take(groups) {
+            for (c, _) in list {
+                let used = found
+                    .iter()
+                    .flatten()
+                    .any(|(m, _)| m.group == c.group && (m.left == c.left || m.right == c.right));
+                if !used && c.cost < 1.0 && !self.distractors.is_full() {
+                    let _ = self.distractors.push((g, c.world));
+                }
+            }
+        }
+        for i in 0..self.n {
+            self.group[i] = left.group_of(i).unwrap_or(0);
+        }
         if self.arm.iter().all(Option::is_some) {
             self.body = BodyModel::median(&self.start.models);
         } else {

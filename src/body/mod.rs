@@ -102,6 +102,13 @@ pub const LENGTH_TOLERANCE_M: f64 = 0.035;
 /// See [`LENGTH_TOLERANCE_M`].
 pub const LENGTH_TOLERANCE_REL: f64 = 0.08;
 
+/// Body checks allow this many σ of the points' stereo uncertainty on top of their own
+/// tolerance. With the uncertainty for 0.35 px of centroid noise (what the tracker does
+/// on the rendered scenes: 2D error median 0.1-0.2 px), a forearm along the view axis at
+/// 2.5 m may be 18 cm off at 320x240 and 10 cm at 640x480 before it counts as broken;
+/// across the view, the plain tolerance.
+pub const STEREO_SIGMAS: f64 = 2.5;
+
 /// This person's segment lengths ([`SEGMENTS`] order), metres.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BodyModel {
@@ -146,14 +153,14 @@ impl BodyModel {
     }
 
     /// `(measured - model) / allowed` for segment `s` between `a` and `b`: within ±1 is
-    /// consistent. `allowed` is [`BodyModel::tolerance`] plus 3 σ of the length from the two
+    /// consistent. `allowed` is [`BodyModel::tolerance`] plus [`STEREO_SIGMAS`] σ of the length from the two
     /// points' stereo uncertainty.
     pub fn residual(&self, s: usize, a: &PointEstimate, b: &PointEstimate) -> f64 {
         let d = b.x - a.x;
         let len = d.length();
         let dir = if len > 1e-9 { d / len } else { DVec3::X };
         let sigma = (a.sigma_along(dir).powi(2) + b.sigma_along(dir).powi(2)).sqrt();
-        (len - self.lengths[s]) / (self.tolerance(s) + 3.0 * sigma)
+        (len - self.lengths[s]) / (self.tolerance(s) + STEREO_SIGMAS * sigma)
     }
 }
 

@@ -231,11 +231,9 @@ fn refine<T: AsRef<[u8]>>(
             ring_px += u32::from(in_ring);
             let slot = &mut weights[(x - x0) as usize];
             *slot = 0;
-            let pair = (x as usize & !1) * 2;
-            let Some(p) = row.get(pair..pair + 4) else {
+            let Some(px) = chroma_sited(row, x) else {
                 continue;
             };
-            let px = [p[(x as usize & 1) * 2], p[1], p[3]];
             // The quantised table rejects most background pixels for one load.
             if table.lookup(px[0], px[1], px[2]) & bit == 0 {
                 continue;
@@ -330,6 +328,27 @@ fn refine<T: AsRef<[u8]>>(
         area,
         ring,
     }
+}
+
+/// Pixel `x` of a YUYV row as `(Y, Cb, Cr)` with its chroma interpolated to the pixel's
+/// own position: a pair's Cb and Cr stand for the middle of its two pixels, so each pixel
+/// takes 3/4 of its pair's and 1/4 of the neighbouring pair on its side. Without it a
+/// ball's left and right edges mix chroma differently depending on where the edge falls
+/// in a pair, which moves its centre by up to a tenth of a pixel, differently in the two
+/// views: centimetres of depth at 320x240.
+#[inline]
+fn chroma_sited(row: &[u8], x: i32) -> Option<[u8; 3]> {
+    let pair = (x as usize & !1) * 2;
+    let p = row.get(pair..pair + 4)?;
+    let y = p[(x as usize & 1) * 2];
+    let side = if x & 1 == 0 {
+        pair.checked_sub(4)
+    } else {
+        Some(pair + 4)
+    };
+    let q = side.and_then(|s| row.get(s..s + 4)).unwrap_or(p);
+    let mix = |a: u8, b: u8| ((3 * a as u16 + b as u16 + 2) / 4) as u8;
+    Some([y, mix(p[1], q[1]), mix(p[3], q[3])])
 }
 
 /// One mean-shift step over the membership `grid` (`window` = `[x0, y0, x1, y1, ox, oy]`:
