@@ -11,9 +11,11 @@
 //! 1. **starts** the trackers only when the whole T-pose is seen in both views: candidate
 //!    regions of every colour in both views are paired into 3D candidates (reprojection,
 //!    depth, region size against the ball's image size at that depth), the T-pose search
-//!    ([`crate::body::tpose`]) picks the assignment of all markers at once, and it must be
-//!    found [`AssocParams::confirm_frames`] frames in a row; the segment lengths measured
-//!    then are this person's [`BodyModel`];
+//!    ([`crate::body::tpose`]) picks the assignment of all markers at once; it starts at
+//!    once when exactly one assignment passes every check, else when the same one is found
+//!    [`AssocParams::confirm_frames`] frames in a row. The segment lengths (the median over
+//!    the start and the first [`MODEL_FRAMES`] frames with every arm marker in 3D) are
+//!    this person's [`BodyModel`];
 //! 2. **validates** every frame: each marker's two views are triangulated; a marker whose
 //!    views disagree, or whose segments to its neighbours break the model, or that jumped
 //!    away from its own prediction, is not reported; the view at fault is found by
@@ -59,7 +61,8 @@ pub struct AssocParams {
     /// Marker ball radius, metres (`[body] ball_diameter / 2`). Only bounds the start's
     /// size check loosely; each marker's own radius is measured at the start.
     pub ball_radius_m: f64,
-    /// The T-pose must be found this many frames in a row before tracking starts.
+    /// When more than one assignment passes the T-pose checks, the same one must be found
+    /// this many frames in a row before tracking starts.
     pub confirm_frames: u32,
     /// Centroid noise assumed for the stereo uncertainty of a point, px.
     pub pixel_sigma: f64,
@@ -156,6 +159,10 @@ impl Verdict {
         reprojection_px: None,
     };
 }
+
+/// The body model is the median of the lengths measured at the start and in this many
+/// more frames with all six arm markers in 3D.
+pub const MODEL_FRAMES: u32 = 15;
 
 /// Frames a marker's last 3D position predicts it (with its velocity) for the checks.
 const PREDICT_FRAMES: u64 = 20;
@@ -811,6 +818,26 @@ impl Assoc {
             }
             self.verdicts[i] = v;
         }
+        self.refine_model();
+    }
+
+    /// The first frames after the start measure the segments again (the start may have
+    /// been one frame).
+    fn refine_model(&mut self) {
+        if self.start.refined >= MODEL_FRAMES || self.body.is_none() {
+            return;
+        }
+        let pts = self.arm.map(|i| i.and_then(|i| self.verdicts[i].world));
+        if pts.iter().any(Option::is_none) {
+            return;
+        }
+        let pts = pts.map(|p| p.unwrap_or(DVec3::ZERO));
+        if self.start.models.is_full() {
+            self.start.models.remove(0);
+        }
+        let _ = self.start.models.push(BodyModel::measure(&pts));
+        self.body = BodyModel::median(&self.start.models);
+        self.start.refined += 1;
     }
 
     /// A triangulated point of marker `i` this frame: its position and velocity.

@@ -31,7 +31,9 @@ pub(super) struct StartState {
     streak: u32,
     /// Each marker's region centres (left, right) in the last attempt, Q8 px.
     last: [Option<[(i32, i32); 2]>; MAX_MARKERS],
-    models: HVec<BodyModel, 16>,
+    pub(super) models: HVec<BodyModel, 16>,
+    /// Frames measured after the start (see [`super::MODEL_FRAMES`]).
+    pub(super) refined: u32,
 }
 
 /// A stereo pair of regions as a 3D point.
@@ -148,7 +150,7 @@ impl Assoc {
             }
         }
 
-        let Some(found) = self.layout(left, cal, &cands) else {
+        let Some((found, unique)) = self.layout(left, cal, &cands) else {
             self.start.streak = 0;
             self.start.models.clear();
             return;
@@ -194,7 +196,9 @@ impl Assoc {
             }
             let _ = self.start.models.push(BodyModel::measure(&pts));
         }
-        if self.start.streak < self.params.confirm_frames {
+        // One layout alone passes every check: start now. Else the same one must come
+        // back frame after frame.
+        if self.start.streak < self.params.confirm_frames && !unique {
             return;
         }
 
@@ -277,8 +281,10 @@ impl Assoc {
         left: &CameraTracker,
         cal: &StereoCalibration,
         cands: &[HVec<(Candidate, f64), MAX_CANDIDATES>; MAX_GROUPS_PER_SCAN],
-    ) -> Option<[Option<(Candidate, f64)>; MAX_MARKERS]> {
+    ) -> Option<(Assignment, bool)> {
         let mut out: [Option<(Candidate, f64)>; MAX_MARKERS] = [None; MAX_MARKERS];
+        // Whether no other assignment passed.
+        let mut unique = true;
         let mut plain: [HVec<Candidate, MAX_CANDIDATES>; MAX_GROUPS_PER_SCAN] = Default::default();
         for (g, list) in cands.iter().enumerate() {
             for (c, _) in list {
@@ -299,6 +305,7 @@ impl Assoc {
                 up: DVec3::Y,
                 ranges: HUMAN,
             })?;
+            unique &= found.passed == 1;
             for (r, pick) in found.pick.iter().enumerate() {
                 let (Some(i), Some(k)) = (self.arm[r], pick) else {
                     continue;
@@ -335,6 +342,8 @@ impl Assoc {
             if chosen.len() < members.len() {
                 return None;
             }
+            // Other pairings were left over: these markers were picked by cost alone.
+            unique &= cands[g].len() == chosen.len();
             // Image order: by the left view's region position.
             let u = |c: &Candidate| left.blobs(g)[c.left as usize].cx;
             chosen.sort_unstable_by_key(|(c, _)| u(c));
@@ -345,9 +354,12 @@ impl Assoc {
         if (0..self.n).any(|i| out[i].is_none()) {
             return None;
         }
-        Some(out)
+        Some((out, unique))
     }
 }
+
+/// Each marker's candidate and ball radius (metres), in config order.
+type Assignment = [Option<(Candidate, f64)>; MAX_MARKERS];
 
 /// Keeps `list` the cheapest [`MAX_CANDIDATES`], cheapest first.
 fn insert_cheapest(list: &mut HVec<(Candidate, f64), MAX_CANDIDATES>, item: (Candidate, f64)) {

@@ -145,15 +145,11 @@ fn person(points: &[DVec3; 6]) -> Vec<(DVec3, [u8; 3])> {
 }
 
 #[test]
-fn starts_after_the_tpose_is_confirmed_and_ignores_a_ball_of_hand_colour() {
+fn starts_at_once_on_a_unique_tpose_and_ignores_a_ball_of_hand_colour() {
     let mut rig = Rig::new();
     // A hand-coloured ball on a shelf at hand height, 0.5 m beyond the right hand.
     let mut balls = person(&tpose());
     balls.push((DVec3::new(-1.2, 1.4, -0.4), BLUE));
-    for f in 0..2 {
-        let v = rig.step(&balls);
-        assert!(v.iter().all(|v| v.status == Status::Searching), "frame {f}");
-    }
     let v = rig.step(&balls);
     for (m, v) in v.iter().enumerate() {
         assert_eq!(v.status, Status::Tracked, "{}", ARM_MARKERS[m]);
@@ -163,6 +159,31 @@ fn starts_after_the_tpose_is_confirmed_and_ignores_a_ball_of_hand_colour() {
     let body = rig.assoc.body().unwrap();
     for (got, want) in body.lengths.iter().zip([0.4, 0.3, 0.28, 0.3, 0.28]) {
         assert!((got - want).abs() < 0.02, "{:?}", body.lengths);
+    }
+}
+
+#[test]
+fn an_ambiguous_tpose_must_be_seen_three_frames_in_a_row() {
+    let mut rig = Rig::new();
+    // A second hand-coloured ball 7 cm above the left hand: either could be the hand.
+    let mut balls = person(&tpose());
+    balls.push((tpose()[2] + DVec3::new(0.0, 0.07, 0.0), BLUE));
+    for f in 0..2 {
+        let v = rig.step(&balls);
+        assert!(v.iter().all(|v| v.status == Status::Searching), "frame {f}");
+    }
+    let v = rig.step(&balls);
+    assert!(v.iter().all(|v| v.status == Status::Tracked), "{v:?}");
+    // Interrupted by a frame without the T-pose, the count starts again.
+    let mut rig = Rig::new();
+    rig.step(&balls);
+    let mut down = tpose();
+    down[2] -= DVec3::new(0.0, 0.3, 0.0);
+    down[5] -= DVec3::new(0.0, 0.3, 0.0);
+    rig.step(&person(&down));
+    for f in 0..2 {
+        let v = rig.step(&balls);
+        assert!(v.iter().all(|v| v.status == Status::Searching), "frame {f}");
     }
 }
 
