@@ -141,7 +141,7 @@ pub enum Command {
         /// temporary folder).
         #[arg(long)]
         dir: Option<PathBuf>,
-        /// Scene to render (tpose, arms, swing, cross, occlusion).
+        /// Scene to render (tpose, arms, swing, cross, occlusion, shaded, room, crossing, dance).
         #[arg(long, default_value = "arms")]
         scene: String,
         /// Number of stereo frames (default: the scene's own).
@@ -150,7 +150,7 @@ pub enum Command {
     },
     /// Render a synthetic stereo recording (dumps, calibration, config, truth.csv).
     Render {
-        /// Scene to render (tpose, arms, swing, cross, occlusion).
+        /// Scene to render (tpose, arms, swing, cross, occlusion, shaded, room, crossing, dance).
         #[arg(long)]
         scene: String,
         /// Output folder.

@@ -2,46 +2,63 @@
 //!
 //! A person stands at the origin facing +Z (the cameras); their left is world +X, so in
 //! both images their left appears on the right. Two cameras at z = 2.5 m, height 1.3 m,
-//! 0.3 m apart on X, toed in toward (0, 1.3, 0). The figure is a ball-jointed mannequin
-//! (box torso, capsule limbs, sphere head) with marker spheres of radius 3 cm at the
-//! shoulders, elbows and hands (wrists); the limb capsules stop just short of the spheres.
-//! Behind it a textured wall with clutter and a floor.
+//! 0.3 m apart on X, toed in toward (0, 1.3, 0) ([`Rig`]). The figure is a ball-jointed
+//! mannequin (box torso, capsule limbs, sphere head; [`Person`]) with marker spheres of
+//! radius 3 cm at the shoulders, elbows and hands (wrists); the limb capsules stop just
+//! short of the spheres. Its torso may sway and turn ([`SceneSpec::with_torso_motion`]).
+//! Behind it a textured wall with clutter and a floor, and optionally a furnished room
+//! with marker-coloured distractors and a pole ([`RoomObjects`]).
 //!
 //! Each frame: ray-cast the figure into a depth buffer over the precomputed background
-//! (only inside each shape's projected box), draw the markers as disks shaded as the sphere
-//! they stand for (Lambert with an ambient term; with [`Lighting::Side`] also a Blinn-Phong
-//! highlight) at `Camera::project(centre)` with radius `fx * R / z` and 4x4-supersampled
-//! edges, average
-//! `blur_subframes` such renders over the exposure, add seeded sensor noise per RGB channel,
-//! round, and convert to YUYV (BT.601 limited range, exact integer rounding, see [`yuyv`]).
+//! (wall, floor and the room's objects, ray-cast once; the figure only inside each shape's
+//! projected box), draw the markers as disks shaded as the sphere they stand for (Lambert
+//! with an ambient term; with [`Lighting::Side`] also a Blinn-Phong highlight) at
+//! `Camera::project(centre)` with radius `fx * R / z` and 4x4-supersampled edges, average
+//! `blur_subframes` such renders over the exposure, grade by the cameras' [`Response`]
+//! (vignetting, colour gains, brightness and white-balance drift), add seeded sensor noise
+//! per RGB channel, round, and convert to YUYV (BT.601 limited range, exact integer
+//! rounding, see [`yuyv`]).
 //!
 //! Ground truth ([`Renderer::truth`]) is the scene at the frame's time, which is the centre
 //! of its exposure: `left`/`right` are `Camera::project` of the sphere centre, which is the
-//! drawn disk's centre. Cost: about 6 ms per 640x480 stereo frame with noise and without
-//! blur (opt-level 2, shared machine), the drawing part times `blur_subframes`;
-//! `Renderer::new` precomputes rays, background and noise table (tens of ms). Rendering
-//! allocates nothing; [`Renderer::truth`] does.
+//! drawn disk's centre (whatever the light: shading and highlights move the bright pixels,
+//! not the truth); the visible fractions count every occluder (figure, board, room
+//! objects, pole, other markers). [`score`] compares a tracker's answers with it.
+//!
+//! Cost (`cargo test --lib scene::tests::render_cost -- --ignored --nocapture`, opt-level 2,
+//! on the shared 2-core machine, so +-50 %): about 6-9 ms per 640x480 stereo frame with
+//! noise and without blur, 15-30 ms with 3 blur sub-frames (`arms`, `room`, `dance`); the
+//! room adds nothing per frame (it is in the background), the response grading about 1 ms.
+//! `Renderer::new` precomputes rays, background, room and noise table (0.2-0.5 s at
+//! 640x480). Rendering allocates nothing; [`Renderer::truth`] does (1-2 ms).
 //!
 //! Presets (640x480, 30 fps, k1 = -0.05; markers are 7.1-7.4 px in radius at the T-pose,
 //! up to 9 px when a hand comes forward; every motion holds the T-pose for frames 0..=19):
 //!
-//! | name        | frames | noise | blur | motion |
-//! |-------------|--------|-------|------|--------|
-//! | `tpose`     | 30     | 0     | 1    | static T-pose |
-//! | `arms`      | 140    | 2.0   | 3    | arms up (38), down (58), elbows bent up (76), reach forward (94), left arm across the body (116), back to T (140); eased, peak ~18 px/frame, ~23 on the left hand toward the across pose; forearms pointing at the cameras partly hide the elbows (see `truth`) |
-//! | `swing`     | 120    | 2.0   | 1    | left forearm rises to 40 degrees past vertical (20..38), then from frame 42 swings at 16 deg/frame (18.1 px/frame), reversing instantly every 5 frames; other markers still |
-//! | `cross`     | 130    | 2.0   | 1    | hands come in front of the body (20..50), then move vertically in opposite directions 0.068 m apart, passing every 20 frames (60, 80, ...) about 18 px apart (1.1 diameters, a ~2 px gap); forearms never cross |
-//! | `occlusion` | 90     | 2.0   | 1    | a board slides in front of the right hand (20..34), parks, slides out (41..55); the hand is wholly hidden in both cameras in frames 33..=42 |
-//! | `shaded`    | 30     | 0     | 1    | static T-pose under the side light ([`Lighting::Side`]): every ball has a shading gradient and a highlight off its centre; otherwise clean (the target for an unbiased centre) |
-//! | `room`      | 140    | 4.0   | 3    | `arms` in a furnished room ([`RoomObjects`]: sofa, table, cabinet, shelf, stand; a crimson rug, a pink poster, a blue cushion, a blue ball of a hand marker's colour and size at hand height beside the right hand, a pink mug, a yellow-green ball), side light, webcam response ([`Response::WEBCAMS`]: +-10 % brightness and +-5 % white-balance drift, 35 % vignetting, per-camera colour gains) |
+//! | name        | frames | noise | blur | light | room | cameras | torso | motion |
+//! |-------------|--------|-------|------|-------|------|---------|-------|--------|
+//! | `tpose`     | 30     | 0     | 1    | front | empty | ideal | still | static T-pose |
+//! | `arms`      | 140    | 2.0   | 3    | front | empty | ideal | still | arms up (38), down (58), elbows bent up (76), reach forward (94), left arm across the body (116), back to T (140); eased, peak ~18 px/frame, ~23 on the left hand toward the across pose; forearms pointing at the cameras partly hide the elbows (see `truth`) |
+//! | `swing`     | 120    | 2.0   | 1    | front | empty | ideal | still | left forearm rises to 40 degrees past vertical (20..38), then from frame 42 swings at 16 deg/frame (18.1 px/frame), reversing instantly every 5 frames; other markers still |
+//! | `cross`     | 130    | 2.0   | 1    | front | empty | ideal | still | hands come in front of the body (20..50), then move vertically in opposite directions 0.068 m apart, passing every 20 frames (60, 80, ...) about 18 px apart (1.1 diameters, a ~2 px gap); forearms never cross |
+//! | `occlusion` | 90     | 2.0   | 1    | front | empty | ideal | still | a board slides in front of the right hand (20..34), parks, slides out (41..55); the hand is wholly hidden in both cameras in frames 33..=42 |
+//! | `shaded`    | 30     | 0     | 1    | side  | empty | ideal | still | static T-pose: every ball has a shading gradient and a highlight off its centre; otherwise clean (the target for an unbiased centre) |
+//! | `room`      | 200    | 4.0   | 3    | side  | furnished, distractors | webcams | sway 3 cm, yaw 15 deg | [`Motion::Room`]: hands low (40..55: the right hand right in front of the blue ball in both views, 0.35-0.45 m from it; the left by the blue cushion, its elbow by the yellow-green ball), the right hand waves over the pink poster (70..100), reach forward (118), left arm across the body (138), both up (168), T (188); peak ~22 px/frame |
+//! | `crossing`  | 280    | 3.0   | 1    | side  | furnished, distractors | ideal | still | [`Motion::Crossing`]: the hands cross in front of the chest, the left 8 cm nearer the cameras: twice slowly, resting where the left hides the right in both views (~11 frames each, 54..60 and 88..94), twice faster (~4 frames hidden), then twice over the head (the right hand < 50 % visible for ~11 frames each, 187..197 and 218..228); T from 262; peak ~22 px/frame |
+//! | `dance`     | 640    | 6.0   | 3    | side  | furnished, distractors, pole | webcams | sway 3 cm, yaw 18 deg | [`Motion::Dance`]: right hand waves, left low by the cushion (20..71); both arms straight up (94..102); the left forearm swings at 16 deg/frame (~18 px/frame) reversing every 5 frames (116..176); both forearms point at the cameras, hands partly hiding the elbows (194..214); hands cross at the chest, the right hidden behind the left in both views (~14 frames each at 244..258 and 274..288) and over the head (less than half visible in the right view at 331..341 and 362..373); the right hand behind the back, hidden in both views for ~35 frames (415..449); the left elbow behind the pole for the right camera only (482..506); left arm across, the right hand in front of the blue ball (513..538); reach, one up one down, T from 616; peak ~25 px/frame |
 //!
-//! The first five are lit from near the cameras ([`Lighting::Front`]) by ideal cameras
-//! ([`Response::IDEAL`]) in an empty room.
+//! Light: front = [`Lighting::Front`], side = [`Lighting::Side`]. Room: furnished =
+//! [`RoomObjects`] furniture, distractors = its marker-coloured objects (crimson rug, pink
+//! poster, blue cushion, a blue ball of a hand marker's exact colour and size on a stand at
+//! hand height, pink mug, yellow-green ball), pole = the coat stand. Cameras: ideal =
+//! [`Response::IDEAL`], webcams = [`Response::WEBCAMS`] (+-10 % brightness and +-5 %
+//! white-balance drift over seconds, 35 % vignetting, per-camera colour gains of 3-4 %).
 //!
 //! Determinism: the same spec gives the same bytes on every CPU. Only IEEE `+ - * / sqrt`,
-//! `floor` and a polynomial sine are used, the noise is PCG32 seeded per frame and camera,
-//! and a frame does not depend on which frames were rendered before it.
+//! `floor` and polynomial sine and arctangent are used, the noise is PCG32 seeded per frame
+//! and camera, and a frame does not depend on which frames were rendered before it.
 
+pub(crate) mod choreo;
 mod motion;
 mod raster;
 mod room;
@@ -70,6 +87,8 @@ pub const PRESETS: &[&str] = &[
     "occlusion",
     "shaded",
     "room",
+    "crossing",
+    "dance",
 ];
 
 /// Shoulder markers: crimson, hue about 338 degrees (near the 0/360 wrap on purpose).
@@ -297,14 +316,31 @@ pub fn preset(name: &str) -> Option<SceneSpec> {
         "cross" => base(Motion::Cross, 130, 2.0, 1),
         "occlusion" => base(Motion::Occlusion, 90, 2.0, 1),
         "shaded" => base(Motion::TPose, 30, 0.0, 1).with_lighting(Lighting::Side),
-        "room" => base(Motion::Arms, 140, 4.0, 3)
+        "room" => base(Motion::Room, 200, 4.0, 3)
             .with_lighting(Lighting::Side)
             .with_response(Response::WEBCAMS)
             .with_room(RoomObjects {
                 furniture: true,
                 distractors: true,
                 pole: false,
+            })
+            .with_torso_motion(0.03, 15.0),
+        "crossing" => base(Motion::Crossing, 280, 3.0, 1)
+            .with_lighting(Lighting::Side)
+            .with_room(RoomObjects {
+                furniture: true,
+                distractors: true,
+                pole: false,
             }),
+        "dance" => base(Motion::Dance, 640, 6.0, 3)
+            .with_lighting(Lighting::Side)
+            .with_response(Response::WEBCAMS)
+            .with_room(RoomObjects {
+                furniture: true,
+                distractors: true,
+                pole: true,
+            })
+            .with_torso_motion(0.03, 18.0),
         _ => return None,
     })
 }

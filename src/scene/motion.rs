@@ -36,6 +36,16 @@ pub enum Motion {
     Cross,
     /// A board slides in front of the right hand, hides it, and slides out.
     Occlusion,
+    /// 200 frames beside the room's distractors: hands low by the blue cushion and the blue
+    /// ball, waving over the pink poster, reaching, the left arm across the body, arms up.
+    Room,
+    /// The hands (same colour) cross each other in front of the chest and over the head,
+    /// the left in front, so it hides the right at each crossing.
+    Crossing,
+    /// 640 frames of everything: waving, arms straight up, a fast swing with abrupt
+    /// reversals, pointing at the cameras, hands crossing at the chest and over the head,
+    /// the right hand behind the back, the left elbow behind the pole in one camera.
+    Dance,
 }
 
 /// The moving parts of the scene at one instant.
@@ -248,7 +258,7 @@ fn smoothstep(u: f64) -> f64 {
 }
 
 /// Eased progress through `[f0, f1]`.
-fn ease(f: f64, f0: f64, f1: f64) -> f64 {
+pub(super) fn ease(f: f64, f0: f64, f1: f64) -> f64 {
     smoothstep((f - f0) / (f1 - f0))
 }
 
@@ -529,6 +539,9 @@ pub fn pose_at(motion: Motion, f: f64, body: &Body) -> Pose {
         Motion::Swing => swing(p, f),
         Motion::Cross => cross(p, f),
         Motion::Occlusion => occlusion(p, f),
+        Motion::Room => super::choreo::room(p, f),
+        Motion::Crossing => super::choreo::crossing(p, f),
+        Motion::Dance => super::choreo::dance(p, f),
     };
     pose.placement = body.placement(f);
     let place = pose.placement;

@@ -33,7 +33,7 @@ pub const BALL: DVec3 = DVec3::new(-0.85, 1.19, -0.3);
 /// The yellow-green ball on the wall shelf: centre and radius.
 pub const GREEN_BALL: (DVec3, f64) = (DVec3::new(0.75, 1.197, -0.92), 0.045);
 /// The pole: foot on the floor (x, z), top height, radius.
-pub const POLE: (f64, f64, f64, f64) = (0.2, 1.0, 1.32, 0.03);
+pub const POLE: (f64, f64, f64, f64) = (0.24, 1.0, 1.28, 0.03);
 
 fn cuboid(c: DVec3, half: DVec3, color: Rgb) -> Prim {
     Prim {

@@ -1,6 +1,6 @@
 use super::*;
 use crate::frame::YuyvFrame;
-use crate::scene::room;
+use crate::scene::{choreo, room};
 
 fn frames(r: &mut Renderer, f: usize) -> (Vec<u8>, Vec<u8>) {
     let len = crate::frame::frame_len(r.spec.width, r.spec.height);
@@ -598,7 +598,7 @@ fn room_objects_stand_in_both_views_and_hide_what_is_behind_them() {
     let all = RoomObjects {
         furniture: true,
         distractors: true,
-        pole: true,
+        pole: false,
     };
     let spec = preset("arms")
         .unwrap()
@@ -626,22 +626,21 @@ fn room_objects_stand_in_both_views_and_hide_what_is_behind_them() {
             assert!(d < 1536 / 36, "{what} at {p}: {:?}", v.rgb[i]);
         }
     }
-    // In `arms` frames ~105-115 the left arm is down and bent: the pole hides the left elbow
-    // from the right camera only (truth counts it); without the room nothing hides it.
+    // In `dance` the left arm is held with the elbow behind the pole for the right camera
+    // only (truth counts it); without the room nothing hides it there.
+    let dance = preset("dance").unwrap().with_size(320, 240);
+    let r = Renderer::new(&dance);
     let elbow = ARM_MARKERS.iter().position(|&n| n == "l_elbow").unwrap();
-    let one_view: Vec<usize> = (90..130)
-        .filter(|&f| {
-            let t = r.truth(f)[elbow];
-            t.right_visible < 0.2 && t.left_visible > 0.9
-        })
-        .collect();
+    let (from, to) = choreo::DANCE_POLE;
+    for f in from as usize..to as usize {
+        let t = r.truth(f)[elbow];
+        assert!(t.right_visible < 0.2 && t.left_visible > 0.9, "{f}: {t:?}");
+    }
+    let bare = Renderer::new(&dance.clone().with_room(RoomObjects::default())).truth(490)[elbow];
     assert!(
-        one_view.len() >= 2,
-        "pole hides the elbow in one view in {one_view:?}"
+        bare.left_visible > 0.9 && bare.right_visible > 0.9,
+        "{bare:?}"
     );
-    let bare =
-        Renderer::new(&spec.clone().with_room(RoomObjects::default())).truth(one_view[0])[elbow];
-    assert_eq!((bare.left_visible, bare.right_visible), (1.0, 1.0));
 }
 
 #[test]
@@ -806,5 +805,260 @@ fn another_person_rig_and_marker_size_render_consistently() {
             assert!((n / area - 1.0).abs() < 0.02, "{f} {} {n} {area}", m.name);
             assert!((sum / n - m.left).length() < 0.05, "{f} {}", m.name);
         }
+    }
+}
+
+/// Per-frame facts of a preset's motion (no rendering): who is hidden where, speeds, the
+/// hands' distance to the blue ball, yaw. `SCENE=dance cargo test --lib
+/// scene::tests::motion_diag -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn motion_diag() {
+    let name = std::env::var("SCENE").unwrap_or_else(|_| "dance".into());
+    let spec = preset(&name).unwrap().with_size(64, 48);
+    let r = Renderer::new(&spec.clone().with_size(640, 480).with_frames(1));
+    let truth: Vec<_> = (0..spec.frames).map(|f| r.truth(f)).collect();
+    let cal = r.calibration();
+    let ball = [
+        cal.left.project(room::BALL).unwrap(),
+        cal.right.project(room::BALL).unwrap(),
+    ];
+    for f in 0..spec.frames {
+        let t = &truth[f];
+        let mut line = format!("{f:4}");
+        let pose = spec.pose_at(f as f64);
+        let yaw = motion::atan2(pose.placement.sin, pose.placement.cos).to_degrees();
+        line += &format!(" yaw {yaw:5.1}");
+        let mut vmax: f64 = 0.0;
+        for (k, m) in t.iter().enumerate() {
+            if f > 0 {
+                let p = &truth[f - 1][k];
+                vmax = vmax
+                    .max((m.left - p.left).length())
+                    .max((m.right - p.right).length());
+            }
+            if m.left_visible < 0.99 || m.right_visible < 0.99 {
+                line += &format!(
+                    " {}:{:.0}/{:.0}",
+                    m.name,
+                    100.0 * m.left_visible,
+                    100.0 * m.right_visible
+                );
+            }
+        }
+        line += &format!(" v{vmax:.0} le {:.3?}", t[1].world.to_array());
+        for k in [2, 5] {
+            let d = [
+                (t[k].left - ball[0]).length(),
+                (t[k].right - ball[1]).length(),
+            ];
+            let w = (t[k].world - room::BALL).length();
+            if d[0] < 40.0 || d[1] < 40.0 {
+                line += &format!(" {}~ball {:.0}/{:.0}px {w:.2}m", t[k].name, d[0], d[1]);
+            }
+        }
+        eprintln!("{line}");
+    }
+}
+
+/// Runs of consecutive frames (first, length) where `hit(frame)` holds.
+fn runs(n: usize, hit: impl Fn(usize) -> bool) -> Vec<(usize, usize)> {
+    let mut out: Vec<(usize, usize)> = Vec::new();
+    for f in 0..n {
+        if hit(f) {
+            match out.last_mut() {
+                Some((start, len)) if *start + *len == f => *len += 1,
+                _ => out.push((f, 1)),
+            }
+        }
+    }
+    out
+}
+
+/// Every frame's truth of a preset at 320x240 (no rendering).
+fn truths(name: &str) -> (SceneSpec, Renderer, Vec<Vec<MarkerTruth>>) {
+    let spec = preset(name).unwrap().with_size(320, 240);
+    let r = Renderer::new(&spec);
+    let t = (0..spec.frames).map(|f| r.truth(f)).collect();
+    (spec, r, t)
+}
+
+/// Frames where one hand (`hidden`) is mostly behind the other in `views` views.
+fn hand_behind_hand(t: &[MarkerTruth], views: usize) -> bool {
+    let (front, back) = (&t[2], &t[5]);
+    let seen = [
+        (
+            back.left_visible,
+            (back.left - front.left).length() < back.left_radius,
+        ),
+        (
+            back.right_visible,
+            (back.right - front.right).length() < back.right_radius,
+        ),
+    ];
+    seen.iter().filter(|(v, close)| *v < 0.5 && *close).count() >= views
+}
+
+#[test]
+fn dance_has_every_hard_moment() {
+    let (spec, r, t) = truths("dance");
+    let n = spec.frames;
+    assert!(n >= 600);
+    let [ls, le, lh, rs, re, rh] = [0, 1, 2, 3, 4, 5];
+    // Limbs keep their lengths; the torso turns by up to 15-18 degrees.
+    let mut yaw: f64 = 0.0;
+    for m in &t {
+        for i in [ls, rs] {
+            assert!(((m[i + 1].world - m[i].world).length() - UPPER_ARM).abs() < 1e-9);
+            assert!(((m[i + 2].world - m[i + 1].world).length() - FOREARM).abs() < 1e-9);
+        }
+        let line = m[ls].world - m[rs].world;
+        yaw = yaw.max(motion::atan2(line.z.abs(), line.x).to_degrees());
+    }
+    assert!((15.0..=18.0).contains(&yaw), "yaw {yaw}");
+    // The fast swing: ~18 px/frame at 640 (9 at 320), reversing at once, many times.
+    let (s0, s1) = choreo::DANCE_SWING;
+    let mut reversals = 0;
+    for f in s0 as usize + 2..s1 as usize {
+        let v = t[f][lh].left - t[f - 1][lh].left;
+        let before = t[f - 1][lh].left - t[f - 2][lh].left;
+        assert!((7.0..12.0).contains(&v.length()), "frame {f}: {v}");
+        if before.dot(v) < 0.0 {
+            reversals += 1;
+        }
+    }
+    assert!(reversals >= 10, "{reversals} reversals");
+    // Both hands straight up above the head.
+    assert!(t
+        .iter()
+        .any(|m| m[lh].world.y > 1.95 && m[rh].world.y > 1.95));
+    // Pointing at the cameras: a hand in front of its elbow, partly hiding it.
+    let pointing = runs(n, |f| {
+        let m = &t[f];
+        [(le, lh), (re, rh)].iter().any(|&(e, h)| {
+            let v = m[e].left_visible.min(m[e].right_visible);
+            v > 0.0 && v < 0.8 && m[h].world.z > m[e].world.z + 0.2
+        })
+    });
+    assert!(pointing.iter().any(|r| r.1 >= 10), "{pointing:?}");
+    // Hands crossing: at the chest the left hides the right in both views, over the head
+    // in at least one; several frames each time.
+    let chest = runs(n, |f| t[f][lh].world.y < 1.3 && hand_behind_hand(&t[f], 2));
+    let head = runs(n, |f| t[f][lh].world.y > 1.7 && hand_behind_hand(&t[f], 1));
+    assert!(
+        chest.iter().filter(|r| r.1 >= 5).count() >= 2,
+        "chest {chest:?}"
+    );
+    assert!(
+        head.iter().filter(|r| r.1 >= 3).count() >= 2,
+        "head {head:?}"
+    );
+    // The right hand behind the back, hidden in both views for about a second.
+    let behind = runs(n, |f| {
+        t[f][rh].left_visible == 0.0 && t[f][rh].right_visible == 0.0
+    });
+    assert!(
+        behind.iter().any(|r| (25..=45).contains(&r.1)),
+        "{behind:?}"
+    );
+    // The left elbow behind the pole in the right camera only.
+    let pole = runs(n, |f| {
+        t[f][le].right_visible < 0.2 && t[f][le].left_visible > 0.9
+    });
+    assert!(pole.iter().any(|r| r.1 >= 15), "{pole:?}");
+    // A hand comes within 0.3-0.6 m of the blue ball and in front of it in an image.
+    let cal = r.calibration();
+    let ball = [cal.left, cal.right].map(|c| c.project(room::BALL).unwrap());
+    let near_ball = runs(n, |f| {
+        [lh, rh].iter().any(|&h| {
+            let m = &t[f][h];
+            let d = (m.world - room::BALL).length();
+            (0.3..0.6).contains(&d)
+                && ((m.left - ball[0]).length() < m.left_radius * 1.5
+                    || (m.right - ball[1]).length() < m.right_radius * 1.5)
+        })
+    });
+    assert!(near_ball.iter().any(|r| r.1 >= 10), "{near_ball:?}");
+}
+
+#[test]
+fn crossing_hands_hide_each_other_several_times() {
+    let (spec, _, t) = truths("crossing");
+    let chest = runs(spec.frames, |f| {
+        t[f][2].world.y < 1.3 && hand_behind_hand(&t[f], 2)
+    });
+    let head = runs(spec.frames, |f| {
+        t[f][2].world.y > 1.7 && hand_behind_hand(&t[f], 2)
+    });
+    // Twice slowly (resting on the crossing), twice faster, twice over the head.
+    assert!(
+        chest.iter().filter(|r| r.1 >= 8).count() >= 2,
+        "chest {chest:?}"
+    );
+    assert!(
+        chest.iter().filter(|r| r.1 >= 4).count() >= 4,
+        "chest {chest:?}"
+    );
+    assert!(
+        head.iter().filter(|r| r.1 >= 5).count() >= 2,
+        "head {head:?}"
+    );
+    // The shoulders stay in view (the forearms hide parts of the elbows while the arms are
+    // crossed).
+    for (f, m) in t.iter().enumerate() {
+        for k in [0, 3] {
+            assert!(
+                m[k].left_visible > 0.3 && m[k].right_visible > 0.3,
+                "{f} {k}"
+            );
+        }
+    }
+}
+
+#[test]
+fn room_brings_the_hands_to_their_distractors() {
+    let (spec, r, t) = truths("room");
+    let cal = r.calibration();
+    let ball = [cal.left, cal.right].map(|c| c.project(room::BALL).unwrap());
+    // The right hand rests right in front of the blue ball (in the image) in both views.
+    let at_ball = runs(spec.frames, |f| {
+        let m = &t[f][5];
+        (m.world - room::BALL).length() < 0.6
+            && (m.left - ball[0]).length() < m.left_radius * 1.5
+            && (m.right - ball[1]).length() < m.right_radius * 1.5
+    });
+    assert!(at_ball.iter().any(|r| r.1 >= 10), "{at_ball:?}");
+    // The torso sways and turns.
+    let line = |f: usize| t[f][0].world - t[f][3].world;
+    assert!((0..spec.frames).any(|f| line(f).z.abs() > 0.08));
+}
+
+/// Rendering cost per stereo frame of every preset at its own size (and `Renderer::new`):
+/// `cargo test --lib scene::tests::render_cost -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn render_cost() {
+    for name in PRESETS {
+        let spec = preset(name).unwrap();
+        let t0 = std::time::Instant::now();
+        let mut r = Renderer::new(&spec);
+        let new_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let len = crate::frame::frame_len(spec.width, spec.height);
+        let (mut l, mut rt) = (vec![0u8; len], vec![0u8; len]);
+        let n = 30;
+        let t1 = std::time::Instant::now();
+        for i in 0..n {
+            r.render(i * 7 % spec.frames, &mut l, &mut rt);
+        }
+        let ms = t1.elapsed().as_secs_f64() * 1e3 / n as f64;
+        let t2 = std::time::Instant::now();
+        for i in 0..n {
+            let _ = r.truth(i * 7 % spec.frames);
+        }
+        let truth_ms = t2.elapsed().as_secs_f64() * 1e3 / n as f64;
+        eprintln!(
+            "{name:10} {}x{} blur {}: render {ms:.1} ms/stereo frame, truth {truth_ms:.2} ms, Renderer::new {new_ms:.0} ms",
+            spec.width, spec.height, spec.blur_subframes
+        );
     }
 }
