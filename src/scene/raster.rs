@@ -191,6 +191,15 @@ impl Shape {
         }
     }
 
+    /// A sphere `(centre, radius)` holding the shape.
+    fn bounding_sphere(&self) -> (DVec3, f64) {
+        match *self {
+            Shape::Sphere { c, r } => (c, r),
+            Shape::Capsule { a, b, r } => ((a + b) / 2.0, (b - a).length() / 2.0 + r),
+            Shape::Cuboid { c, half, .. } => (c, half.length()),
+        }
+    }
+
     /// Outward unit normal at surface point `p`.
     fn normal(&self, p: DVec3) -> DVec3 {
         match *self {
@@ -300,7 +309,8 @@ pub fn world_prims(pose: &Pose, marker_radius: f64, out: &mut Vec<Prim>) {
 }
 
 /// The normalised undistorted image point of pixel position `(u, v)` (fixed-point
-/// iteration of the OpenCV model, as `cv::undistortPoints` does).
+/// iteration of the OpenCV model, as `cv::undistortPoints` does: 20 steps, or fewer when a
+/// step no longer changes the point, which then no further step would either).
 pub fn undistort(cam: &Camera, u: f64, v: f64) -> DVec2 {
     let xd = DVec2::new((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy);
     if cam.dist == [0.0; 5] {
@@ -314,7 +324,11 @@ pub fn undistort(cam: &Camera, u: f64, v: f64) -> DVec2 {
         let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
         let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
         let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
-        p = DVec2::new((xd.x - dx) / radial, (xd.y - dy) / radial);
+        let next = DVec2::new((xd.x - dx) / radial, (xd.y - dy) / radial);
+        if next == p {
+            break;
+        }
+        p = next;
     }
     p
 }
@@ -885,7 +899,28 @@ pub fn visible_fraction(
     let depth = |d2: f64, rho: f64, dist: f64| {
         dist - marker_radius * (1.0 - d2 / (rho * rho)).max(0.0).sqrt()
     };
-    let prims: Vec<Shape> = world.iter().map(|p| p.shape.to_camera(cam)).collect();
+    // Only shapes that can reach the rays through the disk and lie partly in front of the
+    // marker can hide it: cull the rest with bounding spheres against a cone around the
+    // centre ray, 1.5 times wider than the rays to the disk's edge (a shortcut only: the
+    // culled shapes could not have hit).
+    let axis = ray(cam, c.x, c.y);
+    let mut spread: f64 = 0.0;
+    for i in 0..8 {
+        let (s, co) = sin_cos(i as f64 * std::f64::consts::FRAC_PI_4);
+        spread = spread.max((ray(cam, c.x + rho * co, c.y + rho * s) - axis).length());
+    }
+    let spread = 1.5 * spread + 1e-3;
+    let prims: Vec<Shape> = world
+        .iter()
+        .map(|p| p.shape.to_camera(cam))
+        .filter(|s| {
+            let (b, r) = s.bounding_sphere();
+            let len = b.length();
+            let along = b.dot(axis);
+            let off_axis = (b - axis * along).length();
+            len - r < dist && along > -r && off_axis - len * spread <= r
+        })
+        .collect();
     let others: Vec<(DVec2, f64, f64)> = (0..6)
         .filter(|&j| j != k)
         .filter_map(|j| disk(pose.markers[j]))
