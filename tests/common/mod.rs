@@ -2,6 +2,8 @@
 //! the real dump source and pipeline, compare with the ground truth.
 #![allow(dead_code)]
 
+pub mod naive;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
