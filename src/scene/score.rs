@@ -461,26 +461,35 @@ fn latency(latencies: &[u32], never: u32) -> Latency {
     }
 }
 
+/// `x` with `prec` decimals, or `-` when it is not a number (nothing to measure).
+fn num(x: f64, prec: usize) -> String {
+    if x.is_nan() {
+        "-".into()
+    } else {
+        format!("{x:.prec$}")
+    }
+}
+
 impl Score {
-    /// The whole run in one line.
+    /// The whole run in one line (`-` where there was nothing to measure).
     pub fn summary(&self) -> String {
         let a = &self.all;
         let r = &a.reacquisition;
         format!(
-            "lost {:.2} % of {} visible marker-views, {} false reports, 2D median {:.2} px \
-             (p95 {:.2}), 3D median {:.1} mm (p95 {:.1}), {} frames 3D > {:.0} cm, angle median \
-             {:.2} deg, {} swaps, wrong runs: longest {} frames, {} longer than 2, back after \
+            "lost {} % of {} visible marker-views, {} false reports, 2D median {} px \
+             (p95 {}), 3D median {} mm (p95 {}), {} frames 3D > {:.0} cm, angle median \
+             {} deg, {} swaps, wrong runs: longest {} frames, {} longer than 2, back after \
              max {} (mean {:.1}) frames, {} never back",
-            a.lost_percent(),
+            num(a.lost_percent(), 2),
             a.visible[0] + a.visible[1],
             a.false_reports,
-            a.error_2d.median,
-            a.error_2d.p95,
-            a.error_3d_mm.median,
-            a.error_3d_mm.p95,
+            num(a.error_2d.median, 2),
+            num(a.error_2d.p95, 2),
+            num(a.error_3d_mm.median, 1),
+            num(a.error_3d_mm.p95, 1),
             a.far_3d,
             self.thresholds.far_m * 100.0,
-            self.angle_deg.median,
+            num(self.angle_deg.median, 2),
             a.swaps,
             a.longest_wrong,
             a.wrong_runs,
@@ -516,16 +525,16 @@ impl fmt::Display for Score {
         for m in self.markers.iter().chain(std::iter::once(&self.all)) {
             writeln!(
                 f,
-                "{:<11} {:>5} {:>5} {:>6.2} {:>5} {:>6.2} {:>6.2} {:>7.1} {:>7.1} {:>5} {:>5} {:>5} {:>5} {:>5} {:>5}",
+                "{:<11} {:>5} {:>5} {:>6} {:>5} {:>6} {:>6} {:>7} {:>7} {:>5} {:>5} {:>5} {:>5} {:>5} {:>5}",
                 m.name,
                 m.visible[0],
                 m.visible[1],
-                m.lost_percent(),
+                num(m.lost_percent(), 2),
                 m.false_reports,
-                m.error_2d.median,
-                m.error_2d.p95,
-                m.error_3d_mm.median,
-                m.error_3d_mm.p95,
+                num(m.error_2d.median, 2),
+                num(m.error_2d.p95, 2),
+                num(m.error_3d_mm.median, 1),
+                num(m.error_3d_mm.p95, 1),
                 m.far_3d,
                 m.swaps,
                 m.longest_wrong,
@@ -537,11 +546,11 @@ impl fmt::Display for Score {
         writeln!(
             f,
             "(wrong: longest run of reports > {:.1} px off or while hidden; runs: such runs \
-             longer than 2 frames; back: most frames to re-acquire; joint angles: median {:.2} \
-             deg, p95 {:.2}, {} values; {} frames)",
+             longer than 2 frames; back: most frames to re-acquire; joint angles: median {} \
+             deg, p95 {}, {} values; {} frames)",
             self.thresholds.wrong_px,
-            self.angle_deg.median,
-            self.angle_deg.p95,
+            num(self.angle_deg.median, 2),
+            num(self.angle_deg.p95, 2),
             self.angle_deg.count,
             self.frames
         )?;

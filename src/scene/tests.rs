@@ -1062,3 +1062,41 @@ fn render_cost() {
         );
     }
 }
+
+#[test]
+#[ignore]
+fn render_split() {
+    let spec = preset("dance").unwrap().with_size(320, 240);
+    let mut r = Renderer::new(&spec);
+    let n = 60;
+    let t0 = std::time::Instant::now();
+    for i in 0..n {
+        let pose = spec.pose_at(i as f64 * 10.0);
+        raster::world_prims(&pose, spec.marker_radius, &mut r.world);
+        for v in &mut r.views {
+            v.draw(&r.world, &pose, &r.colors);
+        }
+    }
+    let draw = t0.elapsed().as_secs_f64() * 1e3 / n as f64;
+    let len = crate::frame::frame_len(spec.width, spec.height);
+    let mut out = vec![0u8; len];
+    let mut noise = yuyv::Noise::new(6.0);
+    let t1 = std::time::Instant::now();
+    for _ in 0..n {
+        for (c, v) in r.views.iter().enumerate() {
+            noise.reseed(1, 1);
+            let g = grade(&spec, &r.vignette, c, 5);
+            yuyv::to_yuyv(&v.rgb, g.as_ref(), Some(&mut noise), &mut out);
+        }
+    }
+    let conv = t1.elapsed().as_secs_f64() * 1e3 / n as f64;
+    let t2 = std::time::Instant::now();
+    for i in 0..n {
+        let _ = r.truth(i * 10);
+    }
+    let truth = t2.elapsed().as_secs_f64() * 1e3 / n as f64;
+    let t3 = std::time::Instant::now();
+    let _ = Renderer::new(&spec);
+    let new = t3.elapsed().as_secs_f64() * 1e3;
+    eprintln!("draw both views once {draw:.2} ms, grade+noise+yuyv both {conv:.2} ms, truth {truth:.2} ms, new {new:.0} ms");
+}

@@ -93,6 +93,11 @@ fn never_reported_is_all_lost_and_never_found() {
     assert_eq!(a.lost_percent(), 100.0);
     assert_eq!(a.error_2d.count, 0);
     assert!(a.error_2d.median.is_nan() && score.angle_deg.median.is_nan());
+    assert!(
+        score.summary().contains("2D median - px (p95 -)"),
+        "{}",
+        score.summary()
+    );
     assert_eq!(a.lost_3d, 30);
     // Never found, so never "gone": no re-acquisition to wait for.
     assert_eq!(a.reacquisition, Latency::default());
