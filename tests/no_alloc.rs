@@ -134,3 +134,23 @@ fn overlay_dumps_and_plot_samples_allocate_nothing_per_frame() {
     assert_eq!(allocations, 0);
     run.finish().unwrap();
 }
+
+#[test]
+fn rendering_the_hardest_scene_allocates_nothing_per_frame() {
+    // The dance: blur, webcam grading, noise, room objects, pole, sway and keyframed IK.
+    let spec = scene::preset("dance")
+        .expect("dance preset")
+        .with_size(160, 120);
+    let mut renderer = scene::Renderer::new(&spec);
+    let len = marker_mocap::frame::frame_len(spec.width, spec.height);
+    let (mut left, mut right) = (vec![0u8; len], vec![0u8; len]);
+    renderer.render(0, &mut left, &mut right);
+    let before = COUNT.with(|c| c.get());
+    ON.with(|on| on.set(true));
+    for f in (1..spec.frames).step_by(13) {
+        renderer.render(f, &mut left, &mut right);
+    }
+    ON.with(|on| on.set(false));
+    let allocations = COUNT.with(|c| c.get()) - before;
+    assert_eq!(allocations, 0);
+}
