@@ -26,11 +26,12 @@
 //! objects, pole, other markers). [`score`] compares a tracker's answers with it.
 //!
 //! Cost (`cargo test --lib scene::tests::render_cost -- --ignored --nocapture`, opt-level 2,
-//! on the shared 2-core machine, so +-50 %): about 6-9 ms per 640x480 stereo frame with
-//! noise and without blur, 15-30 ms with 3 blur sub-frames (`arms`, `room`, `dance`); the
-//! room adds nothing per frame (it is in the background), the response grading about 1 ms.
-//! `Renderer::new` precomputes rays, background, room and noise table (0.2-0.5 s at
-//! 640x480). Rendering allocates nothing; [`Renderer::truth`] does (1-2 ms).
+//! measured on the shared 2-core machine at load ~3, so give or take a third): 8-11 ms per
+//! 640x480 stereo frame with noise and without blur, about 21 ms with 3 blur sub-frames
+//! (`arms`, `room`, `dance`); the room adds nothing per frame (it is in the background).
+//! `Renderer::new` precomputes rays, background, room and noise table (0.13-0.27 s at
+//! 640x480). Rendering allocates nothing (`tests/no_alloc.rs`); [`Renderer::truth`] does
+//! (0.3-0.6 ms).
 //!
 //! Presets (640x480, 30 fps, k1 = -0.05; markers are 7.1-7.4 px in radius at the T-pose,
 //! up to 9 px when a hand comes forward; every motion holds the T-pose for frames 0..=19):
