@@ -176,6 +176,10 @@ const UNDECIDED_FRAMES: u8 = 2;
 /// A view whose ring (see `track::MarkerView::ring`) is above this sits in a large region of
 /// its colour.
 const RING_MAX: u8 = 150;
+/// Two same-colour balls closer than this share of a diameter (plus the stereo σ) are
+/// one ball seen by two filters.
+const MERGED_SHARE: f64 = 0.8;
+
 /// Most known distractors kept (see [`Assoc::distractors`]).
 const MAX_DISTRACTORS: usize = 16;
 
@@ -397,6 +401,7 @@ impl Assoc {
         self.unswap(left, right, cal);
         self.check_motion();
         self.check_body();
+        self.check_merged(left, right, cal);
         // Blame: a marker whose two views are not accepted together.
         for i in 0..n {
             let w = self.work[i];
@@ -465,7 +470,7 @@ impl Assoc {
                 }
             }
         }
-        self.check_hidden(left, right);
+        self.check_hidden(left, right, cal);
     }
 
     /// Drops marker `i`'s view in `side`.
@@ -740,30 +745,100 @@ impl Assoc {
         cost
     }
 
-    /// A same-colour marker's view that sits on a sibling's accepted view in that camera
-    /// is that sibling seen twice: the marker is hidden there.
-    fn check_hidden(&mut self, left: &mut CameraTracker, right: &mut CameraTracker) {
-        for side in [Side::Left, Side::Right] {
-            for i in 0..self.n {
-                if !self.work[i].live[side.index()] || self.work[i].accepted {
+    /// Where marker `i` is for depth order: this frame's point, else its last one.
+    fn depth_point(&self, i: usize) -> Option<DVec3> {
+        self.work[i].est.map(|e| e.x).or(self.memory[i].world)
+    }
+
+    /// Two balls cannot be in one place: two same-colour markers whose points are closer
+    /// than a ball's diameter are one ball seen by both filters (one hand passed in front
+    /// of the other). The one that was nearer the cameras is that ball; the other is hidden
+    /// behind it, in both views.
+    fn check_merged(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+        for i in 0..self.n {
+            for j in i + 1..self.n {
+                if self.group[i] != self.group[j] {
                     continue;
                 }
-                let t = Self::tracker(side, left, right);
-                let (Some(p), r) = (t.views()[i].position, t.views()[i].radius) else {
+                let (Some(a), Some(b)) = (self.work[i].est, self.work[j].est) else {
                     continue;
                 };
-                let hidden = (0..self.n).any(|j| {
-                    j != i
-                        && self.work[j].accepted
-                        && t.group_of(j) == t.group_of(i)
-                        && t.views()[j].position.is_some_and(|q| {
-                            let reach = (r.max(t.views()[j].radius) as i64) * 3 / 4;
-                            q.dist2(p.x, p.y) < reach * reach
-                        })
-                });
-                if hidden {
-                    self.work[i].reason = Some(Reason::Hidden);
-                    self.veto(i, side, left, right);
+                let r = self.memory[i].radius_m.max(self.memory[j].radius_m);
+                let apart =
+                    2.0 * r * MERGED_SHARE + STEREO_SIGMAS * a.sigma_lateral.max(b.sigma_lateral);
+                if a.x.distance(b.x) >= apart {
+                    continue;
+                }
+                // Depth order from before they met.
+                let before = |k: usize| self.memory[k].world.map(|x| x.distance(mid));
+                let hidden: &[usize] = match (before(i), before(j)) {
+                    (Some(di), Some(dj)) if di < dj => &[j],
+                    (Some(di), Some(dj)) if dj < di => &[i],
+                    _ => &[i, j],
+                };
+                for &k in hidden {
+                    self.work[k].accepted = false;
+                    self.work[k].est = None;
+                    self.work[k].reason = Some(Reason::Hidden);
+                    for side in [Side::Left, Side::Right] {
+                        if self.work[k].live[side.index()] {
+                            self.veto(k, side, left, right);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// A same-colour marker whose view sits on a sibling's in one camera is behind it
+    /// there (the one farther from that camera, by their points), and not seen there.
+    fn check_hidden(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        for side in [Side::Left, Side::Right] {
+            let cam = *camera(cal, side);
+            for i in 0..self.n {
+                for j in 0..self.n {
+                    if i == j
+                        || self.group[i] != self.group[j]
+                        || !self.work[i].live[side.index()]
+                        || !self.work[j].live[side.index()]
+                    {
+                        continue;
+                    }
+                    let t = Self::tracker(side, left, right);
+                    let (Some(p), Some(q)) = (t.views()[i].position, t.views()[j].position) else {
+                        continue;
+                    };
+                    let reach = (t.views()[i].radius.max(t.views()[j].radius) as i64) * 3 / 4;
+                    if q.dist2(p.x, p.y) >= reach * reach {
+                        continue;
+                    }
+                    // `i` is hidden if it is farther from this camera than `j`, or if only
+                    // `j` passed this frame's checks.
+                    let far = match (self.depth_point(i), self.depth_point(j)) {
+                        (Some(a), Some(b)) => cam.to_camera(a).z > cam.to_camera(b).z,
+                        _ => false,
+                    };
+                    let outranked = self.work[j].accepted && !self.work[i].accepted;
+                    if far || outranked {
+                        let other = side.other().index();
+                        let w = &mut self.work[i];
+                        // Seen in the other camera, it stays there if it passed.
+                        w.one_view_ok[other] |= w.accepted && w.live[other];
+                        w.accepted = false;
+                        w.reason = Some(Reason::Hidden);
+                        self.veto(i, side, left, right);
+                    }
                 }
             }
         }

@@ -6,7 +6,7 @@
 //! that pass every hard check and returns the cheapest:
 //!
 //! - two markers never share a region in a view (same-colour markers draw from one list);
-//! - every segment length is within [`HUMAN`] ranges, and the two arms' upper arms and
+//! - every segment length is within [`HUMAN`](super::HUMAN) ranges, and the two arms' upper arms and
 //!   forearms within [`HumanRanges::asymmetry`] of each other;
 //! - the person's left (`l_*`) is toward the image's right (they face the cameras);
 //! - T-pose: the markers lie within [`COLLINEAR_M`] of one line that is within
