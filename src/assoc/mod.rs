@@ -173,9 +173,10 @@ const ALONE_FRAMES: u16 = 30;
 /// Views that disagree with nothing to say which is wrong are dropped after this many
 /// frames (neither is reported meanwhile).
 const UNDECIDED_FRAMES: u8 = 2;
-/// A view whose ring (see `track::MarkerView::ring`) is above this sits in a large region of
-/// its colour.
-const RING_MAX: u8 = 150;
+/// A view whose ring (see `track::MarkerView::ring`: at the tracker's disk fit when the
+/// ball is in front of a region of its colour) is above this has no outline left to
+/// place it by.
+const RING_MAX: u8 = 200;
 /// Two same-colour balls closer than this share of a diameter (plus the stereo σ) are
 /// one ball seen by two filters.
 const MERGED_SHARE: f64 = 0.8;

@@ -332,11 +332,80 @@ impl Assoc {
                 best = Some((cost, *b, p));
             }
         }
-        let (_, b, p) = best?;
+        let (b, p) = match best {
+            Some((_, b, p)) => (b, p),
+            None => self.inside_region(i, anchor, pa, tl, cal)?,
+        };
         Some(match anchor {
             Side::Left => (None, Some(b), p),
             Side::Right => (Some(b), None, p),
         })
+    }
+
+    /// No ball-shaped region fits, but the marker may be in front of a large region of its
+    /// colour (a cushion) in the lost view: where its anchor's ray best fits the segments
+    /// and the prediction, projected into that view, inside such a region, as a seed of
+    /// the marker's own size there (the tracker's disk fit finds the ball's outline; the
+    /// next frame's checks judge it). Needs a segment or a prediction to place it.
+    fn inside_region(
+        &self,
+        i: usize,
+        anchor: Side,
+        pa: Point,
+        lost: &CameraTracker,
+        cal: &StereoCalibration,
+    ) -> Option<(Blob, Pairing)> {
+        let (origin, dir) = ray(camera(cal, anchor), pa);
+        let (shells, near) = self.constraints(i);
+        let terms = shells.len() + usize::from(near.is_some());
+        if shells.is_empty() {
+            return None;
+        }
+        let (t, cost) = crate::body::best_on_ray(origin, dir, DEPTH_RANGE, &shells, near)?;
+        if cost > terms as f64 {
+            return None;
+        }
+        let x = origin + dir * t;
+        let cam = camera(cal, anchor.other());
+        let q = cam.project(x)?;
+        let z = cam.to_camera(x).z;
+        let radius_m = self.memory[i].radius_m.max(self.params.ball_radius_m);
+        let r_px = cam.fx * radius_m / z;
+        let disk = std::f64::consts::PI * r_px * r_px;
+        let (qx, qy) = ((q.x * 256.0) as i32, (q.y * 256.0) as i32);
+        let g = self.group[i];
+        let region = lost.blobs(g).iter().find(|b| {
+            b.area as f64 >= 2.0 * disk
+                && b.contains_q8(qx, qy, 1)
+                && !self.claimed(i, anchor.other(), lost, b)
+        })?;
+        let _ = region;
+        let ri = r_px.round() as i32;
+        let seed = Blob {
+            area: disk.round().max(1.0) as u32,
+            cx: qx,
+            cy: qy,
+            min_x: (qx >> 8) - ri,
+            min_y: (qy >> 8) - ri,
+            max_x: (qx >> 8) + ri,
+            max_y: (qy >> 8) + ri,
+        };
+        let u = cal.uncertainty(x, self.params.pixel_sigma);
+        Some((
+            seed,
+            Pairing {
+                world: x,
+                point: PointEstimate {
+                    x,
+                    view: u.view,
+                    sigma_lateral: u.lateral,
+                    sigma_depth: u.depth,
+                },
+                reprojection_px: 0.0,
+                radius_m,
+                cost: cost + 1.0,
+            },
+        ))
     }
 
     /// Marker `i` is lost in both views: the stereo pair of its regions that fits its

@@ -115,12 +115,21 @@ impl CameraTracker {
             y: div_round(py_sum, n_i) as i32,
         };
         let region = if m.p.refine {
-            refine(m, table, frame, centroid, predicted, &siblings)
+            refine(m, table, frame, centroid, predicted, own, &siblings)
         } else {
             Region::default()
         };
         let position = region.centre.unwrap_or(centroid);
         resample(m, sum, rng);
+        if region.merged {
+            // The particles spread over the whole region of the colour; keep them on the
+            // ball the disk fit found.
+            let (dx, dy) = (position.x - centroid.x, position.y - centroid.y);
+            for pt in m.particles.iter_mut() {
+                pt.x += dx;
+                pt.y += dy;
+            }
+        }
         m.state = MarkerState::Tracked;
         let (recovered, recoveries) = (views[i].recovered, views[i].recoveries);
         views[i] = MarkerView {
@@ -170,6 +179,8 @@ pub(super) struct Region {
     /// that has the colour: about 0 around a marker, 255 inside a large region of its
     /// colour.
     pub ring: u8,
+    /// The ball is in front of a larger region of its colour; the centre is a disk fit.
+    pub merged: bool,
 }
 
 /// The centre of the marker's colour region around `c`, in a window of 1.5 marker radii
@@ -177,9 +188,10 @@ pub(super) struct Region {
 ///
 /// 1. Each pixel of the marker's colour (nearer `c` than any same-colour sibling) gets a
 ///    membership from 1 (within 0.6 of the region's colour distance) down to 0 at its
-///    edge, so an edge pixel half covered by the ball counts about half; pixels inside a
-///    row's run (between its first and last pixel of membership ≥ ½) count 1 whatever
-///    their colour: a specular highlight, too pale to be the colour, leaves no hole.
+///    edge, so an edge pixel half covered by the ball counts about half; a gap of up to
+///    a radius between two pixels of membership ≥ ½ on a row counts 1 whatever its
+///    colour: a specular highlight, too pale to be the colour, leaves no hole (a longer
+///    gap is the wall between the ball and something else of its colour).
 /// 2. The centre is found by mean shift with a flat kernel of the marker's radius + 2 px
 ///    (its edge a one-pixel ramp), three steps from the filter's prediction `start` (the
 ///    particles' mean after the motion step): a same-coloured object that touches the ball
@@ -200,6 +212,7 @@ fn refine<T: AsRef<[u8]>>(
     frame: &YuyvFrame<T>,
     c: Point,
     start: Point,
+    previous: Point,
     siblings: &[Point],
 ) -> Region {
     let bit = 1u16 << m.group;
@@ -207,27 +220,37 @@ fn refine<T: AsRef<[u8]>>(
     let r = ((m.radius_q8 * 3 / 2) >> 8).clamp(1, MAX_WINDOW - 3) + 3;
     let ring_in = (disk + 2).min(r);
     let (cx, cy) = ((c.x + 128) >> 8, (c.y + 128) >> 8);
+    // The window holds both the estimate and last frame's position (the disk fit starts
+    // there when the particles drifted into a region of the colour).
+    let (px, py) = ((previous.x + 128) >> 8, (previous.y + 128) >> 8);
+    let gap = (((px - cx).pow(2) + (py - cy).pow(2)) as u32).isqrt() as i32;
+    let (wx, wy) = ((cx + px) / 2, (cy + py) / 2);
+    let rw = (r + (gap + 1) / 2 + 1).min(MAX_WINDOW);
     // Membership ramps from 1 (256) at CORE of the region's colour distance down to 0 at
     // its edge, so a pixel half covered by the marker counts about half.
     let core2 = ((m.region_d2 as u64 * CORE_SHARE_SQ_256) >> 8) as u32;
     let ramp = (m.region_d2 - core2).max(1);
     const SIDE: usize = 2 * MAX_WINDOW as usize + 1;
-    let mut grid = [0u16; SIDE * SIDE];
-    let (ox, oy) = (cx - r, cy - r);
+    // Window pixels hold their membership; the rest of the square (outside the window's
+    // circle or the frame) is OUTSIDE.
+    let mut grid = [OUTSIDE; SIDE * SIDE];
+    let (ox, oy) = (wx - rw, wy - rw);
     let (mut ring_px, mut ring_hit, mut marked) = (0u32, 0u32, 0u32);
     let mut weights = [0u16; SIDE];
-    let (y0, y1) = ((cy - r).max(0), (cy + r).min(frame.height() as i32 - 1));
+    let hole_max = disk.max(2);
+    let (y0, y1) = ((wy - rw).max(0), (wy + rw).min(frame.height() as i32 - 1));
     for y in y0..=y1 {
         let row = frame.row(y as u32);
-        let dy = y - cy;
+        let dy = y - wy;
         // The window's chord on this row.
-        let half = ((r * r - dy * dy) as u32).isqrt() as i32;
-        let x0 = (cx - half).max(0);
-        let x1 = (cx + half).min(frame.width() as i32 - 1);
-        let (mut first, mut last) = (i32::MAX, i32::MIN);
+        let half = ((rw * rw - dy * dy) as u32).isqrt() as i32;
+        let x0 = (wx - half).max(0);
+        let x1 = (wx + half).min(frame.width() as i32 - 1);
         for x in x0..=x1 {
-            let dx = x - cx;
-            let in_ring = dx * dx + dy * dy > ring_in * ring_in;
+            // The ring is measured around the estimate, within its own window.
+            let (dx, dyc) = (x - cx, y - cy);
+            let d2c = dx * dx + dyc * dyc;
+            let in_ring = d2c > ring_in * ring_in && d2c <= r * r;
             ring_px += u32::from(in_ring);
             let slot = &mut weights[(x - x0) as usize];
             *slot = 0;
@@ -257,15 +280,28 @@ fn refine<T: AsRef<[u8]>>(
             *slot = w;
             if w >= 128 {
                 ring_hit += u32::from(in_ring);
-                first = first.min(x);
-                last = last.max(x);
             }
         }
         let g = (y - oy) as usize * SIDE;
+        // Holes in a row's run up to a ball's radius long (a highlight, noise) are filled;
+        // a longer gap is between two objects.
+        let mut last_member = i32::MIN;
         for x in x0..=x1 {
-            let mut w = weights[(x - x0) as usize];
-            if x > first && x < last {
-                w = 256; // inside the row's run: a highlight or noise hole, filled
+            let w = weights[(x - x0) as usize];
+            if w >= 128 {
+                let gap = if last_member == i32::MIN {
+                    0
+                } else {
+                    x - last_member - 1
+                };
+                if gap > 0 && gap <= hole_max {
+                    for h in last_member + 1..x {
+                        let cell = &mut grid[g + (h - ox) as usize];
+                        marked += u32::from(*cell == 0);
+                        *cell = 256;
+                    }
+                }
+                last_member = x;
             }
             grid[g + (x - ox) as usize] = w;
             marked += u32::from(w != 0);
@@ -277,10 +313,11 @@ fn refine<T: AsRef<[u8]>>(
             centre: None,
             area: marked,
             ring,
+            merged: false,
         };
     }
     // Mean shift from the prediction; from the window's centroid if that misses.
-    let (xa, xb) = ((cx - r).max(0), (cx + r).min(frame.width() as i32 - 1));
+    let (xa, xb) = ((wx - rw).max(0), (wx + rw).min(frame.width() as i32 - 1));
     let kernel = m.radius_q8.max(256) + 2 * 256;
     let window = [xa, y0, xb, y1, ox, oy];
     // A full disk's weight: π r² pixels of 256 (r in Q8: r² · 804 / 65536 · 256).
@@ -309,13 +346,33 @@ fn refine<T: AsRef<[u8]>>(
             centre = next;
         }
     }
+    // In front of a large region of its colour (a cushion, a poster) the ball shows only
+    // where its outline meets other colours: fit a disk of its radius whose inside is the
+    // colour and whose surrounding ring is as empty as the picture allows. Its radius is
+    // not measured there.
+    // The particles (and so the prediction) drift into the region, so the fit starts from
+    // the most disk-like place in the window (a box-filter search over all of it), nearest
+    // last frame's position among near-equals.
+    let disk_px = (disk_w / 256) as u32;
+    if ring > MERGED_RING && marked > MERGED_AREA * disk_px.max(1) {
+        let radius = m.radius_q8.max(256);
+        let seed = most_disk_like(&grid, window, radius, previous);
+        let (fit, ring_fit) = fit_disk(&grid, window, seed, radius);
+        return Region {
+            centre: Some(fit),
+            area: marked,
+            ring: ring_fit,
+            merged: true,
+        };
+    }
     // The radius from the area around the centre, changing slowly.
-    let reach = (m.radius_q8.max(256) as i64 * 13 / 10 + 256).min((r as i64) << 8);
+    let reach = (m.radius_q8.max(256) as i64 * 13 / 10 + 256).min((rw as i64) << 8);
     let mut area = 0u32;
     for y in y0..=y1 {
         let g = (y - oy) as usize * SIDE;
         for x in xa..=xb {
-            if grid[g + (x - ox) as usize] >= 128 && centre.dist2(x << 8, y << 8) <= reach * reach {
+            let w = grid[g + (x - ox) as usize];
+            if w != OUTSIDE && w >= 128 && centre.dist2(x << 8, y << 8) <= reach * reach {
                 area += 1;
             }
         }
@@ -327,6 +384,7 @@ fn refine<T: AsRef<[u8]>>(
         centre: Some(centre),
         area,
         ring,
+        merged: false,
     }
 }
 
@@ -351,6 +409,160 @@ fn chroma_sited(row: &[u8], x: i32) -> Option<[u8; 3]> {
     Some([y, mix(p[1], q[1]), mix(p[3], q[3])])
 }
 
+/// A window's ring fuller than this (0..=255) means the ball sits in a larger region of
+/// its colour: the disk fit takes over from the centroid.
+const MERGED_RING: u8 = 90;
+
+/// ...and the window holds more of the colour than this many balls' worth.
+const MERGED_AREA: u32 = 3;
+
+/// Grid cells outside the window.
+const OUTSIDE: u16 = u16::MAX;
+
+/// The centre of a disk of `radius` (Q8) in the membership `grid` that best explains it:
+/// hill climbing from `start` (steps of 1, 1/2, 1/4 px) on `Σ inside − k·Σ ring`, where
+/// the inside is the disk and the ring the annulus from `radius + 1.5` to `radius + 3.5`
+/// px, `k` makes both weigh alike, and only window pixels count. Also the ring's fill at
+/// the fit, 0..=255: near 255 when the ball is wholly inside the region (no outline to
+/// fit), about half when half its outline shows.
+fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point, u8) {
+    const SIDE: usize = 2 * MAX_WINDOW as usize + 1;
+    let [xa, y0, xb, y1, ox, oy] = window;
+    let r_in = radius as i64;
+    let (ring_lo, ring_hi) = ((radius + 384) as i64, (radius + 896) as i64);
+    let reach = ((ring_hi + 255) >> 8) as i32;
+    let score = |c: Point| -> (i64, u8) {
+        let (cx, cy) = ((c.x + 128) >> 8, (c.y + 128) >> 8);
+        let (mut inside, mut n_in, mut ring, mut n_ring) = (0i64, 0i64, 0i64, 0i64);
+        for y in (cy - reach).max(y0)..=(cy + reach).min(y1) {
+            let g = (y - oy) as usize * SIDE;
+            for x in (cx - reach).max(xa)..=(cx + reach).min(xb) {
+                let w = grid[g + (x - ox) as usize];
+                if w == OUTSIDE {
+                    continue;
+                }
+                let d = c.dist2(x << 8, y << 8);
+                if d <= r_in * r_in {
+                    inside += w as i64;
+                    n_in += 1;
+                } else if d > ring_lo * ring_lo && d <= ring_hi * ring_hi {
+                    ring += w as i64;
+                    n_ring += 1;
+                }
+            }
+        }
+        let fill = (ring * 255).checked_div(n_ring * 256).unwrap_or(255) as u8;
+        // Means, so pixels outside the window count for neither.
+        let s = inside * 1024 / n_in.max(1) - ring * 1024 / n_ring.max(1);
+        (s, fill)
+    };
+    let mut best = start;
+    let (mut best_s, mut fill) = score(best);
+    for step in [256, 128, 64] {
+        for _ in 0..8 {
+            let mut moved = false;
+            for (dx, dy) in [
+                (1, 0),
+                (-1, 0),
+                (0, 1),
+                (0, -1),
+                (1, 1),
+                (1, -1),
+                (-1, 1),
+                (-1, -1),
+            ] {
+                let c = Point {
+                    x: best.x + dx * step,
+                    y: best.y + dy * step,
+                };
+                let (s, f) = score(c);
+                if s > best_s {
+                    (best, best_s, fill, moved) = (c, s, f, true);
+                }
+            }
+            if !moved {
+                break;
+            }
+        }
+    }
+    (best, fill)
+}
+
+/// The pixel of the window whose surroundings look most like a ball of `radius` (Q8):
+/// the mean membership of the square inscribed in the disk minus that of the square ring
+/// around it (from `radius + 1.5` to `radius + 3.5` px), less a small cost for the distance
+/// from `near`; with a summed-area table, O(1) per pixel.
+fn most_disk_like(grid: &[u16], window: [i32; 6], radius: i32, near: Point) -> Point {
+    const SIDE: usize = 2 * MAX_WINDOW as usize + 1;
+    let [xa, y0, xb, y1, ox, oy] = window;
+    let (w, h) = ((xb - xa + 1) as usize, (y1 - y0 + 1) as usize);
+    // Sums of membership and of valid cells over [0, x) x [0, y) of the window.
+    let mut sum = [0i32; (SIDE + 1) * (SIDE + 1)];
+    let mut cnt = [0i32; (SIDE + 1) * (SIDE + 1)];
+    let at = |x: usize, y: usize| y * (SIDE + 1) + x;
+    for y in 0..h {
+        let g = (y as i32 + y0 - oy) as usize * SIDE;
+        let (mut row_s, mut row_c) = (0i32, 0i32);
+        for x in 0..w {
+            let v = grid[g + (x as i32 + xa - ox) as usize];
+            if v != OUTSIDE {
+                row_s += v as i32;
+                row_c += 1;
+            }
+            sum[at(x + 1, y + 1)] = sum[at(x + 1, y)] + row_s;
+            cnt[at(x + 1, y + 1)] = cnt[at(x + 1, y)] + row_c;
+        }
+    }
+    let box_of = |t: &[i32], x0: i32, y0b: i32, x1: i32, y1b: i32| -> i32 {
+        // Inclusive window-relative corners, clipped.
+        let (x0, y0b) = (x0.max(0) as usize, y0b.max(0) as usize);
+        let (x1, y1b) = (
+            (x1 + 1).min(w as i32).max(0) as usize,
+            (y1b + 1).min(h as i32).max(0) as usize,
+        );
+        if x1 <= x0 || y1b <= y0b {
+            return 0;
+        }
+        t[at(x1, y1b)] - t[at(x0, y1b)] - t[at(x1, y0b)] + t[at(x0, y0b)]
+    };
+    let inner = (radius * 7 / 10) >> 8; // half side of the square in the disk
+    let outer_in = (radius + 384) >> 8;
+    let outer = (radius + 896 + 255) >> 8;
+    let (nx, ny) = ((near.x + 128) >> 8, (near.y + 128) >> 8);
+    let mut best = (i64::MIN, near);
+    for y in 0..h as i32 {
+        for x in 0..w as i32 {
+            let mean = |r: i32| {
+                let s = box_of(&sum, x - r, y - r, x + r, y + r) as i64;
+                let c = box_of(&cnt, x - r, y - r, x + r, y + r) as i64;
+                (s, c)
+            };
+            let (si, ci) = mean(inner.max(1));
+            if ci == 0 {
+                continue;
+            }
+            let (so, co) = mean(outer);
+            let (sm, cm) = mean(outer_in);
+            let (sr, cr) = (so - sm, co - cm);
+            let ring = if cr > 0 { sr * 1024 / cr } else { 256 * 1024 };
+            let (px, py) = (x + xa, y + y0);
+            let d2 = ((px - nx).pow(2) + (py - ny).pow(2)) as i64;
+            let r2 = ((radius >> 8) as i64 + 3).pow(2);
+            let score = si * 1024 / ci - ring - 256 * 1024 * d2 / (r2 * 8);
+            if score > best.0 {
+                best = (
+                    score,
+                    Point {
+                        x: px << 8,
+                        y: py << 8,
+                    },
+                );
+            }
+        }
+    }
+    best.1
+}
+
 /// One mean-shift step over the membership `grid` (`window` = `[x0, y0, x1, y1, ox, oy]`:
 /// the pixels to visit and the grid's origin): the weighted centroid of the pixels within
 /// the kernel `(centre, radius)` (Q8; its edge a one-pixel ramp), or of all pixels for
@@ -362,10 +574,11 @@ fn shift(grid: &[u16], window: [i32; 6], kernel: Option<(Point, i32)>) -> Option
     for y in y0..=y1 {
         let g = (y - oy) as usize * SIDE;
         for x in xa..=xb {
-            let w = grid[g + (x - ox) as usize] as i64;
-            if w == 0 {
+            let w = grid[g + (x - ox) as usize];
+            if w == 0 || w == OUTSIDE {
                 continue;
             }
+            let w = w as i64;
             let w = match kernel {
                 None => w,
                 Some((c, k)) => {
