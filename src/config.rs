@@ -35,7 +35,9 @@
 //! pulse_max = 2000
 //! ```
 //!
-//! Unknown keys are errors naming the key; every error names the file and the field.
+//! Unknown keys are errors naming the key; every error names the file and the field (a
+//! value of the wrong type too: `line 4: camera.left.width: invalid type: ...`). A file
+//! over [`MAX_FILE_BYTES`] (1 MiB) is refused without reading past the limit.
 
 use std::path::{Path, PathBuf};
 
@@ -181,7 +183,7 @@ struct RawMarker {
 }
 
 /// Turns a `toml` error into "line L: message" (its own Display is several lines).
-pub(crate) fn toml_error_line(text: &str, e: &toml::de::Error) -> String {
+fn toml_error_line(text: &str, e: &toml::de::Error) -> String {
     let msg = e.message().trim().replace('\n', " ");
     match e.span() {
         Some(span) => {
@@ -190,6 +192,49 @@ pub(crate) fn toml_error_line(text: &str, e: &toml::de::Error) -> String {
         }
         None => msg,
     }
+}
+
+/// Deserializes TOML text; an error is one line naming the line and the key at fault:
+/// `line 2: left.fx: invalid type: string "abc", expected f64` (toml's own message names
+/// only the line; serde_path_to_error tracks the key path as serde walks the document).
+pub(crate) fn from_toml<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, String> {
+    serde_path_to_error::deserialize(toml::Deserializer::new(text)).map_err(|e| {
+        let path = e.path().to_string();
+        let line = toml_error_line(text, e.inner());
+        match (path.as_str(), line.split_once(": ")) {
+            (".", _) => line,
+            (_, Some((at, msg))) if at.starts_with("line ") => format!("{at}: {path}: {msg}"),
+            _ => format!("{path}: {line}"),
+        }
+    })
+}
+
+/// Largest config or calibration file read, bytes: far more than a real one (a few kB),
+/// and little enough that `--config /dev/zero` fails at once instead of filling the memory
+/// of a Pi Zero.
+pub const MAX_FILE_BYTES: u64 = 1 << 20;
+
+/// Reads a text file of at most `limit` bytes (`what` names it in the error: "config
+/// file"). Reads at most `limit + 1` bytes whatever the file is (a device, a pipe), so
+/// too large is an error saying the limit, not an exhausted memory.
+pub(crate) fn read_text(path: &Path, limit: u64, what: &str) -> std::io::Result<String> {
+    use std::io::Read as _;
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)?
+        .take(limit + 1)
+        .read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("larger than {limit} bytes, the most a {what} may be"),
+        ));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
+        )
+    })
 }
 
 /// Parses `#rrggbb` (the `#` is optional).
@@ -215,7 +260,7 @@ pub fn resolve(base: &Path, p: &str) -> PathBuf {
 impl Config {
     /// Reads and validates a config file.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        let text = read_text(path, MAX_FILE_BYTES, "config file").map_err(|e| ConfigError {
             file: path.to_path_buf(),
             message: format!("cannot read: {e}"),
         })?;
@@ -230,7 +275,7 @@ impl Config {
     /// As [`Config::load`], but a config without `[[marker]]` tables is accepted (with
     /// `markers` empty): `teach` reads such a config to propose the markers.
     pub fn load_for_teach(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        let text = read_text(path, MAX_FILE_BYTES, "config file").map_err(|e| ConfigError {
             file: path.to_path_buf(),
             message: format!("cannot read: {e}"),
         })?;
@@ -242,7 +287,7 @@ impl Config {
             file: path.to_path_buf(),
             message,
         };
-        let raw: RawConfig = toml::from_str(text).map_err(|e| err(toml_error_line(text, &e)))?;
+        let raw: RawConfig = from_toml(text).map_err(err)?;
         let base = path.parent().unwrap_or(Path::new("."));
 
         let camera = |side: &str, c: RawCamera| -> Result<CameraConfig, ConfigError> {
@@ -387,7 +432,8 @@ pub fn write_markers_atomically(path: &Path, markers: &[MarkerConfig]) -> Result
         file: path.to_path_buf(),
         message,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+    let text = read_text(path, MAX_FILE_BYTES, "config file")
+        .map_err(|e| err(format!("cannot read: {e}")))?;
     let edited = with_marker_colors(&text, markers).map_err(err)?;
     // Parse once more: never replace a loadable config with one that is not.
     Config::parse_with(path, &edited, false)?;
@@ -594,6 +640,59 @@ particles = 50
             assert!(e.contains(want), "{want}: {e}");
             assert!(!e.contains('\n'), "{e}");
         }
+    }
+
+    #[test]
+    fn a_value_of_the_wrong_type_names_its_key() {
+        for (from, to, want) in [
+            (
+                "width = 640",
+                "width = \"640\"",
+                "line 4: camera.left.width: invalid type",
+            ),
+            (
+                "particles = 50",
+                "particles = \"x\"",
+                "marker[1].tracker.particles: invalid type",
+            ),
+        ] {
+            let e = parse(&GOOD.replacen(from, to, 1)).unwrap_err().to_string();
+            assert!(e.contains(want), "{want}: {e}");
+            assert!(!e.contains('\n'), "{e}");
+        }
+    }
+
+    #[test]
+    fn oversized_configs_are_refused_with_the_limit() {
+        let e = Config::load(Path::new("/dev/zero"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("/dev/zero: cannot read: larger than 1048576 bytes, the most a config"),
+            "{e}"
+        );
+        let tmp = tempfile::Builder::new()
+            .prefix("mm-config-big-")
+            .tempdir()
+            .unwrap();
+        let big = tmp.path().join("config.toml");
+        let mut text = GOOD.to_string();
+        while text.len() as u64 <= MAX_FILE_BYTES {
+            text.push_str("# padding, padding, padding, padding, padding, padding, padding\n");
+        }
+        std::fs::write(&big, &text).unwrap();
+        assert!(Config::load(&big)
+            .unwrap_err()
+            .to_string()
+            .contains("larger than"));
+        text.truncate(MAX_FILE_BYTES as usize - 1);
+        text.push('\n');
+        std::fs::write(&big, &text).unwrap();
+        let e = Config::load(&big)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(!e.contains("larger than"), "{e}");
     }
 
     #[test]

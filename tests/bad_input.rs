@@ -73,6 +73,15 @@ fn config_errors_name_file_and_field() {
         &["cannot read"],
     );
     fails(
+        "endless-config",
+        |d| {
+            std::fs::remove_file(d.join("config.toml")).unwrap();
+            std::os::unix::fs::symlink("/dev/zero", d.join("config.toml")).unwrap();
+        },
+        "config.toml",
+        &["larger than 1048576 bytes, the most a config file may be"],
+    );
+    fails(
         "syntax",
         |d| replace(d, "config.toml", "width = 16\n", "width = = 16\n"),
         "config.toml",
@@ -162,6 +171,12 @@ fn calibration_errors_name_file_and_field() {
         |d| replace(d, "calibration.toml", "fx = 600.0", "fx = -600.0"),
         "calibration.toml",
         &["left.fx"],
+    );
+    fails(
+        "calib-type",
+        |d| replace(d, "calibration.toml", "fx = 600.0", "fx = \"abc\""),
+        "calibration.toml",
+        &["line 2: left.fx: invalid type: string \"abc\""],
     );
     fails(
         "calib-missing-key",

@@ -21,7 +21,9 @@
 //! cameras use the same one; the pose stage assumes world +Y is up.
 //!
 //! Checks, each failing with one line `FILE: section.field: what is wrong`:
-//! - unknown keys and sections, and values of the wrong type (the line is named);
+//! - unknown keys and sections, and values of the wrong type (the line and the key are
+//!   named: `line 2: left.fx: invalid type: string "abc", expected f64`);
+//! - a file over [`crate::config::MAX_FILE_BYTES`] (1 MiB) is not read past the limit;
 //! - `fx`, `fy` finite and positive; `cx`, `cy`, `dist`, `translation` finite;
 //! - `rotation` is three rows of three finite numbers forming a proper rotation: `R Rᵀ = I`
 //!   within [`ROTATION_TOLERANCE`] per element and `det R = +1` within the same tolerance (a
@@ -38,7 +40,7 @@ use glam::{DMat3, DVec3};
 use serde::Deserialize;
 
 use super::{Camera, StereoCalibration};
-use crate::config::toml_error_line;
+use crate::config::{from_toml, read_text, MAX_FILE_BYTES};
 
 /// Largest deviation of `R Rᵀ` from the identity (per element) and of `det R` from 1
 /// accepted for `rotation`.
@@ -183,18 +185,20 @@ struct RawCamera {
 impl StereoCalibration {
     /// Reads and validates a calibration file (format in [`crate::stereo::calibration`]).
     pub fn load(path: &Path) -> Result<StereoCalibration, CalibrationError> {
-        let text = std::fs::read_to_string(path).map_err(|error| CalibrationError::Read {
-            file: path.to_path_buf(),
-            error,
+        let text = read_text(path, MAX_FILE_BYTES, "calibration file").map_err(|error| {
+            CalibrationError::Read {
+                file: path.to_path_buf(),
+                error,
+            }
         })?;
         StereoCalibration::parse(path, &text)
     }
 
     /// Parses and validates calibration text; `path` only names the file in errors.
     pub fn parse(path: &Path, text: &str) -> Result<StereoCalibration, CalibrationError> {
-        let raw: RawFile = toml::from_str(text).map_err(|e| CalibrationError::Syntax {
+        let raw: RawFile = from_toml(text).map_err(|message| CalibrationError::Syntax {
             file: path.to_path_buf(),
-            message: toml_error_line(text, &e),
+            message,
         })?;
         let left = camera(path, "left", raw.left)?;
         let right = camera(path, "right", raw.right)?;
@@ -450,6 +454,17 @@ translation = [-0.3, 0.0, 0.0]
                 "right.translation: value 2",
             ),
             ("fx = 605.0", "fx = \"605\"", "line 10"),
+            // a value of the wrong type names its key, as the config errors do
+            (
+                "fx = 600.0",
+                "fx = \"abc\"",
+                "line 3: left.fx: invalid type: string \"abc\"",
+            ),
+            (
+                "dist = [-0.1,",
+                "dist = [\"x\",",
+                "right.dist[0]: invalid type: string",
+            ),
             // array lengths
             (
                 "[-0.1, 0.01, 0.001, -0.001, 0.002]",
@@ -537,6 +552,23 @@ translation = [-0.3, 0.0, 0.0]
             "{e}"
         );
         assert!(!e.contains('\n'), "{e}");
+    }
+
+    /// `/dev/zero` (endless) and a file over the limit fail at once with the limit named,
+    /// instead of reading until the memory is gone.
+    #[test]
+    fn oversized_files_are_refused_with_the_limit() {
+        for path in [Path::new("/dev/zero"), Path::new("/dev/urandom")] {
+            let e = StereoCalibration::load(path).unwrap_err().to_string();
+            assert!(
+                e.starts_with(&format!(
+                    "{}: cannot read: larger than 1048576 bytes",
+                    path.display()
+                )),
+                "{e}"
+            );
+            assert!(e.contains("calibration file") && !e.contains('\n'), "{e}");
+        }
     }
 
     #[test]
