@@ -51,6 +51,19 @@ use crate::track::params::{MarkerParams, ParamOverrides};
 /// Most markers one run tracks (names the capacity of per-frame fixed-size storage).
 pub const MAX_MARKERS: usize = 16;
 
+/// Longest marker name, characters.
+pub const MAX_MARKER_NAME: usize = 32;
+
+/// Whether `name` is a valid marker name: 1 to [`MAX_MARKER_NAME`] of `A-Z a-z 0-9 _ -`.
+/// Names go into CSV columns, packets, OSC addresses, JSON and the setup page, so they
+/// are kept to characters that need no quoting or escaping in any of them.
+pub fn is_marker_name(name: &str) -> bool {
+    (1..=MAX_MARKER_NAME).contains(&name.len())
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+}
+
 /// A loaded, validated configuration. Paths are resolved against the config's folder.
 #[derive(Clone, Debug)]
 pub struct Config {
@@ -353,9 +366,10 @@ impl Config {
         for (i, m) in raw.marker.into_iter().enumerate() {
             let at = format!("marker[{i}]");
             let name = m.name.trim().to_string();
-            if name.is_empty() || !name.bytes().all(|b| b.is_ascii_graphic() && b != b',') {
+            if !is_marker_name(&name) {
                 return Err(err(format!(
-                    "{at}.name: {:?} must be non-empty, without spaces or commas",
+                    "{at}.name: {:?} must be 1 to {MAX_MARKER_NAME} characters of A-Z, a-z, \
+                     0-9, _ and -",
                     m.name
                 )));
             }
@@ -632,6 +646,34 @@ particles = 50
             (
                 "name = \"r_shoulder\"",
                 "name = \"l_shoulder\"",
+                "marker[1].name",
+            ),
+            // markup, spaces, commas, quotes, non-ASCII and overlong names are refused
+            (
+                "name = \"r_shoulder\"",
+                "name = \"<img src=x onerror=alert(1)>\"",
+                "marker[1].name: \"<img src=x onerror=alert(1)>\" must be 1 to 32 characters",
+            ),
+            (
+                "name = \"r_shoulder\"",
+                "name = \"r shoulder\"",
+                "marker[1].name",
+            ),
+            ("name = \"r_shoulder\"", "name = \"a,b\"", "marker[1].name"),
+            (
+                "name = \"r_shoulder\"",
+                "name = \"a\\\"b\"",
+                "marker[1].name",
+            ),
+            (
+                "name = \"r_shoulder\"",
+                "name = \"épaule\"",
+                "marker[1].name",
+            ),
+            ("name = \"r_shoulder\"", "name = \"\"", "marker[1].name"),
+            (
+                "name = \"r_shoulder\"",
+                "name = \"abcdefghijklmnopqrstuvwxyz0123456\"",
                 "marker[1].name",
             ),
             ("source = \"left.yuv\"\n", "", "source"),

@@ -217,56 +217,8 @@ fn marker_json(state: &str, name: &str) -> String {
     state[start..start + 1 + end].to_string()
 }
 
-#[test]
-fn setup_page_in_headless_chromium() {
-    if !Path::new(CHROMIUM).exists() || !Path::new(CHROMEDRIVER).exists() {
-        let msg = "page_browser: chromium or chromedriver missing (apt-get install chromium \
-                   chromium-driver)";
-        if std::env::var_os("CI").is_some() {
-            panic!("{msg}, and CI is set");
-        }
-        eprintln!("skipped: {msg}");
-        return;
-    }
-    let t0 = Instant::now();
-    let dir = common::temp_dir("page-browser");
-    let spec = scene::preset("tpose")
-        .unwrap()
-        .with_size(WIDTH, HEIGHT)
-        .with_frames(FRAMES);
-    let config = scene::write_recording(&spec, &dir).unwrap();
-    let renderer = Renderer::new(&spec);
-    let original = std::fs::read_to_string(&config).unwrap();
-
-    // The tracker, serving the page on a port it picks (it prints the address).
-    // Packets to a socket nobody reads (sends succeed; the kernel drops what overflows).
-    let sink = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let mut track = Command::new(env!("CARGO_BIN_EXE_marker-mocap"))
-        .args(["track", "--quiet", "--config"])
-        .arg(&config)
-        .args(["--http", "127.0.0.1:0", "--http-hold", "5"])
-        .arg("--out")
-        .arg(format!("udp:{}", sink.local_addr().unwrap()))
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = track.stderr.take().unwrap();
-    let _track = Reaper(track);
-    let mut lines = BufReader::new(stderr).lines();
-    let page: SocketAddr = loop {
-        let line = lines
-            .next()
-            .expect("track ended before printing the page address")
-            .unwrap();
-        // The logger may prefix the line ("marker-mocap: ..."); look for the address.
-        if let Some((_, a)) = line.split_once("setup page: http://") {
-            break a.trim_end_matches('/').parse().unwrap();
-        }
-    };
-    // Keep reading stderr so the child never blocks on a full pipe.
-    std::thread::spawn(move || for _ in lines {});
-
-    // chromedriver and a headless Chromium session.
+/// chromedriver and a headless Chromium session with its profile in `dir`.
+fn browser(dir: &Path) -> (Reaper, Driver) {
     let port = free_port();
     let driver_proc = Command::new(CHROMEDRIVER)
         .arg(format!("--port={port}"))
@@ -309,6 +261,68 @@ fn setup_page_in_headless_chromium() {
         session: json_str(&body, "sessionId").expect("sessionId"),
     };
 
+    (_driver_proc, driver)
+}
+
+/// Whether Chromium and chromedriver are installed; without them the tests are skipped,
+/// unless `CI` is set: then they fail.
+fn have_browser() -> bool {
+    if !Path::new(CHROMIUM).exists() || !Path::new(CHROMEDRIVER).exists() {
+        let msg = "page_browser: chromium or chromedriver missing (apt-get install chromium \
+                   chromium-driver)";
+        if std::env::var_os("CI").is_some() {
+            panic!("{msg}, and CI is set");
+        }
+        eprintln!("skipped: {msg}");
+        return false;
+    }
+    true
+}
+
+#[test]
+fn setup_page_in_headless_chromium() {
+    if !have_browser() {
+        return;
+    }
+    let t0 = Instant::now();
+    let dir = common::temp_dir("page-browser");
+    let spec = scene::preset("tpose")
+        .unwrap()
+        .with_size(WIDTH, HEIGHT)
+        .with_frames(FRAMES);
+    let config = scene::write_recording(&spec, &dir).unwrap();
+    let renderer = Renderer::new(&spec);
+    let original = std::fs::read_to_string(&config).unwrap();
+
+    // The tracker, serving the page on a port it picks (it prints the address).
+    // Packets to a socket nobody reads (sends succeed; the kernel drops what overflows).
+    let sink = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut track = Command::new(env!("CARGO_BIN_EXE_marker-mocap"))
+        .args(["track", "--quiet", "--config"])
+        .arg(&config)
+        .args(["--http", "127.0.0.1:0", "--http-hold", "5"])
+        .arg("--out")
+        .arg(format!("udp:{}", sink.local_addr().unwrap()))
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = track.stderr.take().unwrap();
+    let _track = Reaper(track);
+    let mut lines = BufReader::new(stderr).lines();
+    let page: SocketAddr = loop {
+        let line = lines
+            .next()
+            .expect("track ended before printing the page address")
+            .unwrap();
+        // The logger may prefix the line ("marker-mocap: ..."); look for the address.
+        if let Some((_, a)) = line.split_once("setup page: http://") {
+            break a.trim_end_matches('/').parse().unwrap();
+        }
+    };
+    // Keep reading stderr so the child never blocks on a full pipe.
+    std::thread::spawn(move || for _ in lines {});
+
+    let (_driver_proc, driver) = browser(&dir);
     driver.call("POST", "/url", &format!("{{\"url\":\"http://{page}/\"}}"));
 
     // Both views load and keep updating: natural size of the frame, several loads, and
@@ -437,4 +451,80 @@ fn setup_page_in_headless_chromium() {
 
     drop(driver);
     eprintln!("page_browser: {:.1} s", t0.elapsed().as_secs_f64());
+}
+
+/// Markup in what the page shows stays text: the page, served as the program serves it,
+/// gets a state whose marker name, colour, view state and joint name are HTML with script
+/// in it. None of it may become an element or run (the page once built its tables with
+/// innerHTML: the name's `onerror` retitled the page).
+#[test]
+fn markup_in_the_state_is_shown_as_text() {
+    if !have_browser() {
+        return;
+    }
+    const PAGE: &str = include_str!("../src/run/page.html");
+    const XSS: &str = "<img src=x onerror=\\\"document.title='pwned'\\\">";
+    let state = format!(
+        "{{\"frame\":1,\"packets\":0,\"saves\":0,\"ended\":false,\"markers\":[{{\"name\":\"{XSS}\",\
+         \"color\":\"#ff0000\",\"tracker_color\":\"{XSS}\",\"edited\":false,\
+         \"left\":{{\"state\":\"{XSS}\",\"u\":1,\"v\":2}},\"right\":{{\"state\":\"lost\"}},\
+         \"world\":null}}],\"angles\":{{\"{XSS}\":1.0}}}}"
+    );
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let page = listener.local_addr().unwrap();
+    std::thread::spawn(move || {
+        for s in listener.incoming() {
+            let Ok(mut s) = s else { continue };
+            let mut head = Vec::new();
+            let mut b = [0u8; 1024];
+            while !head.windows(4).any(|w| w == b"\r\n\r\n") {
+                match s.read(&mut b) {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => head.extend_from_slice(&b[..n]),
+                }
+            }
+            let head = String::from_utf8_lossy(&head);
+            let path = head
+                .split(' ')
+                .nth(1)
+                .unwrap_or("")
+                .split('?')
+                .next()
+                .unwrap_or("");
+            let (status, kind, body) = match path {
+                "/" => ("200 OK", "text/html", PAGE.to_string()),
+                "/state.json" => ("200 OK", "application/json", state.clone()),
+                _ => ("503 Service Unavailable", "application/json", "{}".into()),
+            };
+            let _ = write!(
+                s,
+                "HTTP/1.1 {status}\r\nContent-Type: {kind}\r\nContent-Length: {}\r\n\
+                 Connection: close\r\n\r\n{body}",
+                body.len()
+            );
+        }
+    });
+    let dir = common::temp_dir("page-xss");
+    let (_driver_proc, driver) = browser(&dir);
+    driver.call("POST", "/url", &format!("{{\"url\":\"http://{page}/\"}}"));
+    let name = XSS.replace("\\\"", "\"");
+    wait_for("the marker row", Duration::from_secs(10), || {
+        let n = driver.script("return '' + document.querySelectorAll('#markers tbody tr').length;");
+        (n == "1").then_some(())
+    });
+    // A few more state polls (every 250 ms) for any script to run.
+    std::thread::sleep(Duration::from_millis(800));
+    let report = driver.script(&format!(
+        "const want = {}; \
+         const imgs = document.querySelectorAll('#markers img, #angles img, #marker img'); \
+         return [document.title, imgs.length, \
+           document.querySelector('#markers tbody td').textContent === want, \
+           document.querySelector('#angles tbody td').textContent === want, \
+           document.querySelector('#marker').options[1].textContent === want].join('|');",
+        js_string(&name)
+    ));
+    assert_eq!(
+        report, "marker-mocap setup|0|true|true|true",
+        "markup in the state became elements or ran"
+    );
 }
