@@ -323,3 +323,113 @@ fn output_errors_name_the_flag_or_the_table() {
         "{err}"
     );
 }
+
+/// `render` with a size YUYV cannot have, or one that would exhaust the memory: one line
+/// and exit 2, before anything is allocated or written (it once panicked on 0 and odd
+/// widths and aborted on a 120 GB allocation for 100000x100000).
+#[test]
+fn render_refuses_impossible_sizes() {
+    let dir = common::temp_dir("bad-render");
+    for (w, h) in [
+        ("0", "120"),
+        ("321", "240"),
+        ("160", "0"),
+        ("100000", "100000"),
+    ] {
+        let out = common::bin()
+            .args(["render", "--scene", "tpose", "--frames", "1", "--width", w])
+            .args(["--height", h, "--out"])
+            .arg(dir.join(format!("{w}x{h}")))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{w}x{h}: {err}");
+        assert_eq!(err.lines().count(), 1, "{w}x{h}: {err}");
+        assert!(
+            err.contains(&format!(
+                "--width {w} --height {h}: the width must be an even number"
+            )),
+            "{err}"
+        );
+        assert!(
+            !dir.join(format!("{w}x{h}")).exists(),
+            "{w}x{h}: wrote files"
+        );
+    }
+}
+
+/// `--trace -` and `--angles -` write to standard output (there was a file named `-`).
+#[test]
+fn a_dash_means_standard_output() {
+    let dir = case("dash", |_| {});
+    for flag in ["--trace", "--angles"] {
+        let out = common::bin()
+            .current_dir(&dir)
+            .args(["track", "--quiet", "--config", "config.toml", flag, "-"])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(0));
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert_eq!(stdout.lines().count(), 1 + 3, "{flag}: {stdout}");
+        let header = if flag == "--trace" {
+            "frame,marker,left_u"
+        } else {
+            "frame,l_shoulder_elevation"
+        };
+        assert!(stdout.starts_with(header), "{stdout}");
+        assert!(!dir.join("-").exists(), "{flag}: wrote a file named -");
+    }
+    let out = common::bin()
+        .current_dir(&dir)
+        .args([
+            "track",
+            "--config",
+            "config.toml",
+            "--trace",
+            "-",
+            "--angles",
+            "-",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("only one of them"), "{err}");
+}
+
+/// `[[servo]]` tables with no servo output to follow them are an error naming the file
+/// and the fix, not silently ignored; with a servo output from `--out` they are fine.
+#[test]
+fn servo_tables_without_a_servo_output_are_an_error() {
+    let servo = "[[servo]]\njoint = \"l_elbow_flex\"\nchannel = 0\nangle_min = 0.0\n\
+                 angle_max = 90.0\npulse_min = 1000\npulse_max = 2000\n";
+    let dir = case("unused-servo", |d| {
+        let p = d.join("config.toml");
+        let text = std::fs::read_to_string(&p).unwrap();
+        std::fs::write(p, format!("{text}{servo}")).unwrap();
+    });
+    let (code, err) = track(&dir);
+    assert_eq!(code, 2, "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("config.toml: servo: 1 [[servo]] table(s) but no servo output"),
+        "{err}"
+    );
+    // A native serial output drives no servos either.
+    let with = |spec: &str| {
+        common::bin()
+            .arg("track")
+            .arg("--config")
+            .arg(dir.join("config.toml"))
+            .args(["--out", spec])
+            .output()
+            .unwrap()
+    };
+    let out = with("udp:127.0.0.1:9");
+    assert_eq!(out.status.code(), Some(2));
+    if common::serial_ports_work() {
+        let out = with("serial:/dev/null:ssc32");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("no servo output"), "{err}");
+    }
+}

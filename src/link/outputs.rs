@@ -175,15 +175,24 @@ pub(crate) fn host_port(
     Ok((host.to_string(), port))
 }
 
+/// Highest baud rate accepted: Linux's highest standard rate (`B4000000`); FTDI and CH34x
+/// USB adapters top out at 3 and 2 Mbaud.
+pub const MAX_BAUD: u32 = 4_000_000;
+
 /// Splits `PATH[@BAUD]`.
 pub(crate) fn path_baud(s: &str, default_baud: u32) -> Result<(PathBuf, u32), String> {
     let (path, baud) = match s.rsplit_once('@') {
         Some((p, b)) if !b.is_empty() && b.bytes().all(|c| c.is_ascii_digit()) => {
-            let baud = b
-                .parse::<u32>()
-                .ok()
-                .filter(|&b| b > 0)
-                .ok_or_else(|| format!("baud rate {b:?} is not a positive number"))?;
+            let baud = match b.parse::<u64>() {
+                Ok(0) => return Err("baud rate 0 is not a positive number".into()),
+                Ok(n) if n <= MAX_BAUD as u64 => n as u32,
+                _ => {
+                    return Err(format!(
+                        "baud rate {b} is above {MAX_BAUD}, the highest rate Linux serial \
+                         drivers set"
+                    ))
+                }
+            };
             (p, baud)
         }
         _ => (s, default_baud),
@@ -755,6 +764,15 @@ mod tests {
             ("tcp:host:1", "unknown output kind \"tcp\""),
             ("serial:", "PATH is empty"),
             ("serial:@9600", "PATH is empty"),
+            (
+                "serial:/dev/ttyUSB0@0",
+                "baud rate 0 is not a positive number",
+            ),
+            (
+                "serial:/dev/ttyUSB0@99999999999",
+                "baud rate 99999999999 is above 4000000",
+            ),
+            ("serial:/dev/ttyUSB0@4000001:ssc32", "is above 4000000"),
             ("nonsense", "expected udp:HOST:PORT"),
         ] {
             let e = p(s).unwrap_err();

@@ -32,10 +32,10 @@ pub enum Command {
         /// The run's config.toml.
         #[arg(long)]
         config: PathBuf,
-        /// Write per-frame, per-marker 2D and 3D positions here.
+        /// Write per-frame, per-marker 2D and 3D positions here (`-`: standard output).
         #[arg(long)]
         trace: Option<PathBuf>,
-        /// Write per-frame joint angles here.
+        /// Write per-frame joint angles here (`-`: standard output).
         #[arg(long)]
         angles: Option<PathBuf>,
         /// Seed of the particle filters' noise; the same seed and input give the same output.

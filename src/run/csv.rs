@@ -6,7 +6,7 @@
 //! joints of [`crate::pose::JOINT_NAMES`], degrees with 2 decimals: exactly the values the
 //! output links send ([`StereoFrame::output`]: smoothed, rounded to the packet's 0.01°). A field is empty
 //! where the value is unknown. Rows are formatted straight into a buffered writer; no
-//! allocation per row.
+//! allocation per row. The path `-` is standard output.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -23,17 +23,26 @@ pub const TRACE_HEADER: &str = "frame,marker,left_u,left_v,right_u,right_v,x,y,z
 /// A CSV file being written; every I/O error names the file.
 pub struct CsvFile {
     path: PathBuf,
-    out: BufWriter<File>,
+    out: BufWriter<Box<dyn Write + Send>>,
+}
+
+/// Whether `path` means standard output (`-`, as for most command-line tools).
+pub fn is_stdout(path: &Path) -> bool {
+    path.as_os_str() == "-"
 }
 
 impl CsvFile {
-    /// Creates the file and writes its header line.
+    /// Creates the file (`-`: standard output) and writes its header line.
     pub fn create(path: &Path, header: &str) -> Result<CsvFile, Error> {
         let err = |error| Error::Output {
             path: path.to_path_buf(),
             error,
         };
-        let file = File::create(path).map_err(err)?;
+        let file: Box<dyn Write + Send> = if is_stdout(path) {
+            Box::new(std::io::stdout())
+        } else {
+            Box::new(File::create(path).map_err(err)?)
+        };
         let mut f = CsvFile {
             path: path.to_path_buf(),
             out: BufWriter::with_capacity(1 << 16, file),

@@ -23,8 +23,27 @@ pub fn preset(name: &str) -> Result<SceneSpec, Error> {
     })
 }
 
+/// Largest rendered frame: 4K UHD, the largest webcam mode. The renderer keeps about
+/// 120 bytes per pixel (rays, background, depth, colour, both views): 1 GB at this size.
+pub const MAX_RENDER_SIZE: (u32, u32) = (3840, 2160);
+
+/// Checks a scene's frame size before anything is allocated: YUYV needs an even width,
+/// and a size past [`MAX_RENDER_SIZE`] would exhaust the memory.
+pub fn check_size(spec: &SceneSpec) -> Result<(), Error> {
+    let (w, h) = (spec.width, spec.height);
+    let (max_w, max_h) = MAX_RENDER_SIZE;
+    if w == 0 || w % 2 != 0 || w > max_w || h == 0 || h > max_h {
+        return Err(Error::Setup(format!(
+            "--width {w} --height {h}: the width must be an even number of pixels in \
+             2..={max_w} (YUYV pairs pixels) and the height in 1..={max_h}"
+        )));
+    }
+    Ok(())
+}
+
 /// Renders `spec` into `dir`, returning the config path.
 pub fn render(spec: &SceneSpec, dir: &Path) -> Result<PathBuf, Error> {
+    check_size(spec)?;
     std::fs::create_dir_all(dir).map_err(|error| Error::Output {
         path: dir.to_path_buf(),
         error,

@@ -363,6 +363,14 @@ impl Run {
         out_configs.extend(opts.outputs.iter().map(|s| OutputConfig::from_spec(s)));
         let outputs = Outputs::open(&out_configs, &config.servos)
             .map_err(|m| Error::Setup(blame_output(&m, &config, &opts.outputs)))?;
+        check_servos_used(&config, &outputs)?;
+        if let (Some(t), Some(a)) = (&opts.trace, &opts.angles) {
+            if csv::is_stdout(t) && csv::is_stdout(a) {
+                return Err(Error::Setup(
+                    "--trace - and --angles -: only one of them can go to standard output".into(),
+                ));
+            }
+        }
         let trace = match &opts.trace {
             Some(p) => Some(CsvFile::create(p, csv::TRACE_HEADER)?),
             None => None,
@@ -656,6 +664,27 @@ fn end_run(
         run.hold_page();
     }
     run.finish()
+}
+
+/// `[[servo]]` tables with no servo output to drive them are an error: they would do
+/// nothing, and a rig whose servo output was left out by mistake would start silently.
+fn check_servos_used(config: &Config, outputs: &Outputs) -> Result<(), Error> {
+    let servo_output = (0..outputs.len()).any(|i| {
+        matches!(
+            outputs.spec(i),
+            Some(crate::link::OutputSpec::Serial { protocol, .. })
+                if *protocol != crate::link::SerialProtocol::Native
+        )
+    });
+    if config.servos.is_empty() || servo_output {
+        return Ok(());
+    }
+    Err(Error::Setup(format!(
+        "{}: servo: {} [[servo]] table(s) but no servo output to drive them; add an \
+         [[output]] (or --out) serial:PATH:maestro|ssc32|feetech, or remove the tables",
+        config.path.display(),
+        config.servos.len()
+    )))
 }
 
 /// Names the origin of an output error: `output[i]` is the config's table `i`, or for

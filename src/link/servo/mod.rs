@@ -36,6 +36,10 @@
 //! hold_ms = 1000           # optional, default 1000
 //! neutral_speed = 200.0    # optional, units per second; default (limit range)/5
 //! ```
+//!
+//! `[[servo]]` tables with no servo output (`serial:PATH:maestro|ssc32|feetech`, in an
+//! `[[output]]` table or from `track --out`) are an error at start-up: they would drive
+//! nothing.
 
 pub mod feetech;
 pub mod maestro;
