@@ -436,11 +436,7 @@ pub fn hex_color(c: [u8; 3]) -> String {
 /// byte-identical). A marker the file does not have is appended as a new
 /// `[[marker]]` table with its name and colour; markers of the file that are not given are
 /// left alone. The edited text must still load as a config before anything is written.
-///
-/// The write is atomic: the new text goes to a temporary file in the same folder, is
-/// synced, the old file is copied to `.bak`, and the temporary file is renamed over the
-/// config (a rename within one folder replaces the file in one step, so a reader sees the
-/// old or the new file, never a half-written one).
+/// The file is replaced as [`replace_file`] does it.
 pub fn write_markers_atomically(path: &Path, markers: &[MarkerConfig]) -> Result<(), ConfigError> {
     let err = |message: String| ConfigError {
         file: path.to_path_buf(),
@@ -451,49 +447,144 @@ pub fn write_markers_atomically(path: &Path, markers: &[MarkerConfig]) -> Result
     let edited = with_marker_colors(&text, markers).map_err(err)?;
     // Parse once more: never replace a loadable config with one that is not.
     Config::parse_with(path, &edited, false)?;
+    replace_file(path, edited.as_bytes()).map_err(err)
+}
 
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let dir = if dir.as_os_str().is_empty() {
-        Path::new(".")
-    } else {
-        dir
+/// Replaces the file at `path` with `contents`, atomically, keeping the previous file as
+/// `<name>.bak` (if there was one). A symbolic link at `path` itself is the user's own
+/// and is followed: its target is replaced. Nothing else is followed:
+///
+/// 1. `contents` go to a new temporary file beside it, created exclusively (`O_CREAT |
+///    O_EXCL`: a name that exists, a planted symbolic link included, is never opened; the
+///    next name is tried), with the old file's permissions, and synced;
+/// 2. the old file is copied the same way into a second new temporary file, synced, and
+///    renamed over `<name>.bak` (a rename replaces a link at `.bak`, never writes through
+///    it). Until that rename the previous `.bak` is untouched, so a disk that fills up
+///    half-way leaves it whole;
+/// 3. the first temporary file is renamed over the file: a reader sees the old or the new
+///    file, never a half-written one, and the folder is synced.
+///
+/// On any error the temporary files are removed and the file and its `.bak` are as they
+/// were. The error is one line naming the file at fault.
+pub fn replace_file(path: &Path, contents: &[u8]) -> Result<(), String> {
+    use std::io::Write as _;
+    let target = match std::fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_symlink() => std::fs::canonicalize(path)
+            .map_err(|e| format!("cannot follow the symbolic link: {e}"))?,
+        _ => path.to_path_buf(),
     };
-    let name = path
+    let dir = match target.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = target
         .file_name()
-        .ok_or_else(|| err("is not a file name".into()))?
+        .ok_or_else(|| "is not a file name".to_string())?
         .to_string_lossy()
         .into_owned();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let bak = dir.join(format!("{name}.bak"));
-    let io = |what: &str, p: &Path, e: std::io::Error| err(format!("{what} {}: {e}", p.display()));
-    let write_tmp = || -> std::io::Result<()> {
-        use std::io::Write as _;
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(edited.as_bytes())?;
-        f.sync_all()?;
-        // Keep the old file's permissions.
-        if let Ok(meta) = std::fs::metadata(path) {
-            std::fs::set_permissions(&tmp, meta.permissions())?;
-        }
-        Ok(())
+    let old = match std::fs::metadata(&target) {
+        Ok(m) => Some(m),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => return Err(format!("cannot read: {e}")),
     };
-    if let Err(e) = write_tmp() {
+    let io = |what: &str, p: &Path, e: std::io::Error| format!("{what} {}: {e}", p.display());
+    let perms = old.as_ref().map(|m| m.permissions());
+    let (tmp, mut f) = create_exclusive(dir, &format!(".{name}.tmp"))
+        .map_err(|(p, e)| io("cannot create", &p, e))?;
+    let written = (|| {
+        if let Some(p) = &perms {
+            f.set_permissions(p.clone())?;
+        }
+        f.write_all(contents)?;
+        f.sync_all()
+    })();
+    drop(f);
+    if let Err(e) = written {
         let _ = std::fs::remove_file(&tmp);
         return Err(io("cannot write", &tmp, e));
     }
-    if let Err(e) = std::fs::copy(path, &bak) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io("cannot keep the previous file as", &bak, e));
+    if old.is_some() {
+        let bak = dir.join(format!("{name}.bak"));
+        if let Err(m) = keep_backup(&target, dir, &name, perms.as_ref(), &bak) {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(format!(
+                "cannot keep the previous file as {}: {m}",
+                bak.display()
+            ));
+        }
     }
-    if let Err(e) = std::fs::rename(&tmp, path) {
+    if let Err(e) = std::fs::rename(&tmp, &target) {
         let _ = std::fs::remove_file(&tmp);
-        return Err(io("cannot replace the config with", &tmp, e));
+        return Err(io("cannot replace the file with", &tmp, e));
     }
-    // Make the rename itself durable where the platform allows syncing a folder.
+    // Make the renames durable where the platform allows syncing a folder.
     if let Ok(d) = std::fs::File::open(dir) {
         let _ = d.sync_all();
     }
     Ok(())
+}
+
+/// Step 2 of [`replace_file`]: `target` copied into a new temporary file, synced, renamed
+/// over `bak`.
+fn keep_backup(
+    target: &Path,
+    dir: &Path,
+    name: &str,
+    perms: Option<&std::fs::Permissions>,
+    bak: &Path,
+) -> Result<(), String> {
+    let (tmp, mut f) = create_exclusive(dir, &format!(".{name}.bak.tmp"))
+        .map_err(|(p, e)| format!("cannot create {}: {e}", p.display()))?;
+    let copied = (|| {
+        if let Some(p) = perms {
+            f.set_permissions(p.clone())?;
+        }
+        std::io::copy(&mut std::fs::File::open(target)?, &mut f)?;
+        f.sync_all()?;
+        drop(f);
+        std::fs::rename(&tmp, bak)
+    })();
+    copied.map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        e.to_string()
+    })
+}
+
+/// A new file `dir/stem-PID` (or `dir/stem-PID-N` if that name is taken), created with
+/// `O_CREAT | O_EXCL | O_NOFOLLOW`, mode 0600 until the caller sets the permissions. On
+/// error: the last name tried and the error.
+fn create_exclusive(
+    dir: &Path,
+    stem: &str,
+) -> Result<(PathBuf, std::fs::File), (PathBuf, std::io::Error)> {
+    use std::os::unix::fs::OpenOptionsExt as _;
+    let pid = std::process::id();
+    let mut last = dir.join(format!("{stem}-{pid}"));
+    for n in 0..100u32 {
+        let p = if n == 0 {
+            dir.join(format!("{stem}-{pid}"))
+        } else {
+            dir.join(format!("{stem}-{pid}-{n}"))
+        };
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+            .open(&p)
+        {
+            Ok(f) => return Ok((p, f)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = p,
+            Err(e) => return Err((p, e)),
+        }
+    }
+    Err((
+        last,
+        std::io::Error::new(
+            std::io::ErrorKind::AlreadyExists,
+            "100 temporary names are taken",
+        ),
+    ))
 }
 
 /// The config text with each marker's `color` value replaced (see
@@ -817,6 +908,90 @@ particles = 50
         c.markers[0].name = "bad name".into();
         assert!(write_markers_atomically(&path, &c.markers).is_err());
         assert_eq!(std::fs::read_to_string(&path).unwrap(), new);
+    }
+
+    /// Symbolic links planted at the temporary file's name and at `.bak` (say by another
+    /// user in a shared folder) are never written through, and the config stays a file.
+    /// (The save once followed both, overwriting their targets, and renamed the planted
+    /// link over the config.)
+    #[test]
+    fn the_save_writes_through_no_planted_link() {
+        use std::os::unix::fs::symlink;
+        let tmp = tempfile::Builder::new()
+            .prefix("mm-config-links-")
+            .tempdir()
+            .unwrap();
+        let dir = tmp.path();
+        let path = dir.join("config.toml");
+        std::fs::write(&path, GOOD).unwrap();
+        let victims = [dir.join("victim-tmp"), dir.join("victim-bak")];
+        for v in &victims {
+            std::fs::write(v, "precious\n").unwrap();
+        }
+        let planted = dir.join(format!(".config.toml.tmp-{}", std::process::id()));
+        symlink(&victims[0], &planted).unwrap();
+        symlink(&victims[1], dir.join("config.toml.bak")).unwrap();
+        symlink(
+            &victims[1],
+            dir.join(format!(".config.toml.bak.tmp-{}", std::process::id())),
+        )
+        .unwrap();
+        let mut c = Config::load(&path).unwrap();
+        c.markers[0].color = [1, 2, 3];
+        write_markers_atomically(&path, &c.markers).unwrap();
+        for v in &victims {
+            assert_eq!(std::fs::read_to_string(v).unwrap(), "precious\n", "{v:?}");
+        }
+        let kind = |p: &Path| std::fs::symlink_metadata(p).unwrap().file_type();
+        assert!(kind(&path).is_file());
+        assert!(kind(&dir.join("config.toml.bak")).is_file());
+        assert_eq!(
+            std::fs::read_to_string(dir.join("config.toml.bak")).unwrap(),
+            GOOD
+        );
+        assert_eq!(Config::load(&path).unwrap().markers[0].color, [1, 2, 3]);
+        // The planted links are left as they were; nothing else is left behind.
+        assert!(kind(&planted).is_symlink());
+        let mut names: Vec<_> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        assert_eq!(names.len(), 6, "{names:?}");
+    }
+
+    /// A config that is itself the user's symbolic link: its target is saved (with the
+    /// backup beside the target) and the link stays.
+    #[test]
+    fn a_linked_config_saves_its_target() {
+        let tmp = tempfile::Builder::new()
+            .prefix("mm-config-linked-")
+            .tempdir()
+            .unwrap();
+        let (real_dir, link_dir) = (tmp.path().join("real"), tmp.path().join("link"));
+        std::fs::create_dir_all(&real_dir).unwrap();
+        std::fs::create_dir_all(&link_dir).unwrap();
+        std::fs::write(real_dir.join("rig.toml"), GOOD).unwrap();
+        let link = link_dir.join("config.toml");
+        std::os::unix::fs::symlink(real_dir.join("rig.toml"), &link).unwrap();
+        let mut c = Config::parse(&link, GOOD).unwrap();
+        c.markers[0].color = [4, 5, 6];
+        write_markers_atomically(&link, &c.markers).unwrap();
+        assert!(std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        assert_eq!(
+            Config::parse(&link, &std::fs::read_to_string(&link).unwrap())
+                .unwrap()
+                .markers[0]
+                .color,
+            [4, 5, 6]
+        );
+        assert_eq!(
+            std::fs::read_to_string(real_dir.join("rig.toml.bak")).unwrap(),
+            GOOD
+        );
     }
 
     #[test]

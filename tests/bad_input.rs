@@ -433,3 +433,55 @@ fn servo_tables_without_a_servo_output_are_an_error() {
         assert!(!err.contains("no servo output"), "{err}");
     }
 }
+
+/// `demo` without `--dir` writes into a new folder of its own (mode 0700), never into a
+/// fixed one in the shared temporary folder, where another user could plant `angles.csv`
+/// as a symbolic link for a root `demo` to write through (it used `$TMPDIR/marker-mocap-demo`).
+#[test]
+fn demo_writes_into_a_fresh_folder_of_its_own() {
+    use std::os::unix::fs::PermissionsExt;
+    let tmp = common::temp_dir("demo-dir");
+    let planted = tmp.join("marker-mocap-demo");
+    std::fs::create_dir(&planted).unwrap();
+    let victim = tmp.join("victim");
+    std::fs::write(&victim, "precious\n").unwrap();
+    for f in ["angles.csv", "trace.csv", "config.toml", "left.yuv"] {
+        std::os::unix::fs::symlink(&victim, planted.join(f)).unwrap();
+    }
+    let out = common::bin()
+        .args(["demo", "--scene", "tpose", "--frames", "2"])
+        .env("TMPDIR", &tmp)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "precious\n");
+    let dirs: Vec<_> = std::fs::read_dir(&*tmp)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("marker-mocap-demo-"))
+        })
+        .collect();
+    assert_eq!(dirs.len(), 1, "{dirs:?}");
+    let dir = &dirs[0];
+    assert!(stdout.contains(&dir.display().to_string()), "{stdout}");
+    let mode = std::fs::metadata(dir).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o700, "{mode:o}");
+    let angles = std::fs::symlink_metadata(dir.join("angles.csv")).unwrap();
+    assert!(angles.file_type().is_file());
+    assert_eq!(
+        std::fs::read_to_string(dir.join("angles.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        1 + 2
+    );
+}

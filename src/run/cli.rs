@@ -137,8 +137,8 @@ pub enum Command {
     },
     /// Render a synthetic stereo recording, track it, and compare with its ground truth.
     Demo {
-        /// Where the recording and the CSV files go (default: marker-mocap-demo in the system
-        /// temporary folder).
+        /// Where the recording and the CSV files go [default: a new folder
+        /// marker-mocap-demo-XXXXXXXX in the system temporary folder, made for this run].
         #[arg(long)]
         dir: Option<PathBuf>,
         /// Scene to render (tpose, arms, swing, cross, occlusion).
@@ -278,7 +278,10 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             if let Some(n) = frames {
                 spec.frames = n.max(1);
             }
-            let dir = dir.unwrap_or_else(|| std::env::temp_dir().join("marker-mocap-demo"));
+            let dir = match dir {
+                Some(d) => d,
+                None => demo::fresh_dir(&std::env::temp_dir(), "marker-mocap-demo")?,
+            };
             demo::demo(&spec, &dir, &mut std::io::stdout())?;
         }
         Command::Render {
@@ -326,18 +329,26 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             repeat,
             ..
         } => {
-            let config = match config {
-                Some(c) => c,
+            // Without a recording: the arms scene, rendered into a folder of this run's own
+            // and removed after it is loaded.
+            let (config, rendered) = match config {
+                Some(c) => (c, None),
                 None => {
-                    let dir = std::env::temp_dir().join("marker-mocap-bench");
+                    let dir = demo::fresh_dir(&std::env::temp_dir(), "marker-mocap-bench")?;
                     let mut spec = demo::preset("arms")?;
                     spec.frames = spec.frames.max(frames);
                     eprintln!("rendering the arms scene into {}", dir.display());
-                    demo::render(&spec, &dir)?
+                    let config = demo::render(&spec, &dir).inspect_err(|_| {
+                        let _ = std::fs::remove_dir_all(&dir);
+                    })?;
+                    (config, Some(dir))
                 }
             };
-            let report = bench_recording(&config, frames, repeat)?;
-            print!("{report}");
+            let report = bench_recording(&config, frames, repeat);
+            if let Some(dir) = rendered {
+                let _ = std::fs::remove_dir_all(dir);
+            }
+            print!("{}", report?);
         }
         Command::Listen { spec, count } => crate::link::listen::main(&spec, count)?,
         Command::Devices => live::devices(&mut std::io::stdout())?,

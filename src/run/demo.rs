@@ -41,6 +41,35 @@ pub fn check_size(spec: &SceneSpec) -> Result<(), Error> {
     Ok(())
 }
 
+/// Makes a new, empty folder `parent/prefix-XXXXXXXX` for one run, readable and writable by
+/// this user only (mode 0700). `mkdir` never follows a symbolic link and fails on a name
+/// that exists, so nothing another user planted in a shared temporary folder is written
+/// through; a taken name is skipped. The name mixes the time and the process id.
+pub fn fresh_dir(parent: &Path, prefix: &str) -> Result<PathBuf, Error> {
+    use std::os::unix::fs::DirBuilderExt as _;
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+        ^ (u64::from(std::process::id()) << 32);
+    let mut last = std::io::Error::other("no name tried");
+    for n in 0..100u64 {
+        // splitmix64: consecutive tries give unrelated names.
+        let mut z = seed.wrapping_add(n.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        let dir = parent.join(format!("{prefix}-{:08x}", (z ^ (z >> 31)) as u32));
+        match std::fs::DirBuilder::new().mode(0o700).create(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = e,
+            Err(error) => return Err(Error::Output { path: dir, error }),
+        }
+    }
+    Err(Error::Output {
+        path: parent.join(format!("{prefix}-*")),
+        error: last,
+    })
+}
+
 /// Renders `spec` into `dir`, returning the config path.
 pub fn render(spec: &SceneSpec, dir: &Path) -> Result<PathBuf, Error> {
     check_size(spec)?;
