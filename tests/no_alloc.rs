@@ -10,6 +10,7 @@ mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
+use std::time::Duration;
 
 use marker_mocap::run::track::{Run, TrackOptions};
 use marker_mocap::run::visuals::VisualOptions;
@@ -131,6 +132,77 @@ fn overlay_dumps_and_plot_samples_allocate_nothing_per_frame() {
     let allocations = COUNT.with(|c| c.get()) - before;
     println!("{frames} frames with overlay dumps and plot samples, {allocations} allocations");
     assert_eq!(frames, 55);
+    assert_eq!(allocations, 0);
+    run.finish().unwrap();
+}
+
+/// With a browser watching the setup page (`--http`), the tracking thread still allocates
+/// nothing per frame: drawing the views into the slot and writing the state JSON go into
+/// preallocated buffers. (Before, about 18 allocations per frame: the names' JSON escaping
+/// and the colours' formatting.) The viewer, on its own thread, polls the state and a view
+/// as the page does; the server's threads allocate as they like.
+#[test]
+fn a_page_viewer_costs_the_tracking_thread_no_allocation() {
+    use std::io::{Read, Write};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    let dir = common::temp_dir("no-alloc-page");
+    let mut spec = scene::preset("occlusion").expect("occlusion preset");
+    spec.frames = 45;
+    let config = scene::write_recording(&spec, &dir).unwrap();
+    let opts = TrackOptions {
+        http: Some(marker_mocap::run::page::PageOptions::new(
+            "127.0.0.1:0".parse().unwrap(),
+        )),
+        ..TrackOptions::new(config)
+    };
+    let mut run = Run::start(&opts, &mut std::io::sink()).unwrap();
+    let addr = run.page_addr().unwrap();
+    let get = move |path: &str| {
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
+        let mut out = Vec::new();
+        let _ = s.read_to_end(&mut out);
+        String::from_utf8_lossy(&out).into_owned()
+    };
+    let done = Arc::new(AtomicBool::new(false));
+    let viewer = {
+        let done = done.clone();
+        std::thread::spawn(move || {
+            let mut last = String::new();
+            while !done.load(Ordering::Relaxed) {
+                last = get("/state.json");
+                let _ = get("/view/left.jpg");
+                std::thread::sleep(Duration::from_millis(30));
+            }
+            last
+        })
+    };
+    // Warm up with the viewer there (it has asked once before the first counted frame).
+    for _ in 0..10 {
+        assert!(run.step().unwrap());
+    }
+    let before = COUNT.with(|c| c.get());
+    ON.with(|on| on.set(true));
+    let mut frames = 0;
+    while run.step().unwrap() {
+        frames += 1;
+    }
+    ON.with(|on| on.set(false));
+    let allocations = COUNT.with(|c| c.get()) - before;
+    done.store(true, Ordering::Relaxed);
+    let state = viewer.join().unwrap();
+    let handed: u64 = state
+        .split("\"frames_handed\":")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    println!(
+        "{frames} frames with a page viewer ({handed} views handed over), {allocations} allocations"
+    );
+    assert_eq!(frames, 35);
+    assert!(handed >= 30, "the viewer did not watch: {state}");
     assert_eq!(allocations, 0);
     run.finish().unwrap();
 }

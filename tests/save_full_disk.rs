@@ -30,7 +30,10 @@ fn set_file_size_limit(bytes: u64) -> u64 {
         };
         assert_eq!(libc::setrlimit(libc::RLIMIT_FSIZE, &new), 0);
     }
-    old.rlim_cur as u64
+    // rlim_t is u32 on armv7, u64 on the 64-bit targets.
+    #[allow(clippy::unnecessary_cast)]
+    let previous = old.rlim_cur as u64;
+    previous
 }
 
 #[test]

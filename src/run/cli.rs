@@ -80,6 +80,13 @@ pub enum Command {
         /// With --http: keep serving the page this many seconds after the last frame.
         #[arg(long, value_name = "SECONDS", default_value_t = 0.0, requires = "http")]
         http_hold: f64,
+        /// With --http: also answer requests for the page by this host name or address
+        /// (NAME, on the --http port, or NAME:PORT), e.g. the Pi's name or LAN address
+        /// when the page is reached from another machine. Besides these, only the bound
+        /// address and localhost, 127.0.0.1 and [::1] are answered (a guard against DNS
+        /// rebinding). Repeatable.
+        #[arg(long = "http-allow-host", value_name = "NAME", requires = "http")]
+        http_allow_hosts: Vec<String>,
         /// Print no summary and no progress bar.
         #[arg(long, short)]
         quiet: bool,
@@ -211,6 +218,7 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             plot,
             http,
             http_hold,
+            http_allow_hosts,
             quiet,
         } => {
             if !(http_hold.is_finite() && (0.0..=86_400.0).contains(&http_hold)) {
@@ -234,6 +242,7 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 http: http.map(|addr| crate::run::page::PageOptions {
                     addr,
                     hold: std::time::Duration::from_secs_f64(http_hold),
+                    allow_hosts: http_allow_hosts,
                 }),
             };
             let stop = service::stop_on_signals()

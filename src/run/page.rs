@@ -7,12 +7,20 @@
 //! waits on a browser:
 //!
 //! - The server is a hand-written HTTP/1.1 server (std::net, one short-lived thread per
-//!   connection, at most [`MAX_CONNECTIONS`] at once, `Connection: close`, 2 s socket
-//!   timeouts, requests capped at [`MAX_HEAD`] header bytes and [`MAX_BODY`] body bytes).
-//!   It serves `/` (the page, embedded), `/state.json`, `/view/left.jpg`,
-//!   `/view/right.jpg`, `POST /color` and `POST /save`. Unknown paths get 404, a wrong
-//!   method 405, a malformed request or body 400, an oversized one 413, a full command
-//!   queue 503; nothing a client sends can panic the server.
+//!   connection, at most [`MAX_CONNECTIONS`] at once, `Connection: close`, requests capped
+//!   at [`MAX_HEAD`] header bytes and [`MAX_BODY`] body bytes). It serves `/` (the page,
+//!   embedded), `/state.json`, `/view/left.jpg`, `/view/right.jpg`, `POST /color` and
+//!   `POST /save`. Unknown paths get 404, a wrong method 405, a malformed request or body
+//!   400, an oversized one 413, a full command queue 503; nothing a client sends can
+//!   panic the server.
+//! - **Hostile clients.** Every request needs a `Host` the page answers to
+//!   ([`host_allowed`]: the bound address, the loopback names, `--http-allow-host`
+//!   names; else 403, against DNS rebinding), and a `POST` from a browser must come from
+//!   the page itself ([`same_origin`]; else 403, against cross-site forms). Each
+//!   connection has deadlines for the whole request ([`REQUEST_DEADLINE`], then 408),
+//!   the response and the drain after it, so a client trickling bytes cannot stretch it;
+//!   and when every slot is taken a new connection takes the slot of the oldest one still
+//!   sending its request, so slow clients cannot keep a real request out.
 //! - [`PageTap`] lives in the tracking loop ([`crate::run::track::Run::step`] calls
 //!   [`PageTap::frame`] once per stereo frame, after the pipeline step). It costs one
 //!   atomic load per frame when nobody watches. While a viewer has asked for anything in
@@ -34,7 +42,7 @@ use std::fmt::Write as _;
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream, ToSocketAddrs};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -59,18 +67,33 @@ pub const VIEWER_TIMEOUT: Duration = Duration::from_secs(2);
 pub const MAX_HEAD: usize = 8 * 1024;
 /// Largest request body accepted; more is a 413.
 pub const MAX_BODY: usize = 1024;
-/// Connections served at once; more are answered 503 and closed.
+/// Connections served at once. A new one beyond this takes the slot of the oldest that
+/// is still sending its request (or draining after its answer); when every slot is busy
+/// serving, it is answered 503 and closed.
 pub const MAX_CONNECTIONS: usize = 16;
 /// Commands waiting for the tracking loop; a full queue answers 503.
 pub const COMMAND_QUEUE: usize = 8;
-/// Socket read and write timeout: a slow client holds only its own connection thread.
-const SOCKET_TIMEOUT: Duration = Duration::from_secs(2);
+/// The whole request (head and body) must arrive within this of the connection being
+/// accepted; a client still sending after that is answered 408 and closed. A browser's
+/// request arrives in one segment: this only ever cuts off a client that trickles.
+pub const REQUEST_DEADLINE: Duration = Duration::from_secs(2);
+/// The whole response must be written within this.
+const RESPONSE_DEADLINE: Duration = Duration::from_secs(2);
+/// After the response, what the client still sends is read (so closing does not reset
+/// the connection before it read the answer) for at most this long in all.
+const DRAIN_DEADLINE: Duration = Duration::from_millis(200);
+/// A state older than this, on a run that has not ended, makes `/state.json` wait (up to
+/// [`FRESH_WAIT`]) for the tracking loop to write a new one: after a pause of more than
+/// [`VIEWER_TIMEOUT`] the loop has stopped writing it.
+const STALE_STATE: Duration = Duration::from_millis(500);
+const FRESH_WAIT: Duration = Duration::from_millis(300);
 /// How long a `/color` or `/save` request waits for the tracking loop's answer.
 const REPLY_TIMEOUT: Duration = Duration::from_secs(3);
 /// JPEG quality of the views.
 const JPEG_QUALITY: u8 = 80;
-/// The state JSON's preallocated capacity (grows once if a rig has many markers).
-const STATE_CAPACITY: usize = 4096;
+/// The state JSON's preallocated capacity: 16 markers with 32-character names need about
+/// 5 kB, so it never grows in the frame loop.
+const STATE_CAPACITY: usize = 8192;
 
 /// What `--http` asked for.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -79,6 +102,20 @@ pub struct PageOptions {
     /// Keep serving this long after the last frame (an offline dump ends before a browser
     /// looks).
     pub hold: Duration,
+    /// `--http-allow-host`: host names (or `NAME:PORT`) accepted in the `Host` header
+    /// besides the bound address and the loopback names (see [`host_allowed`]).
+    pub allow_hosts: Vec<String>,
+}
+
+impl PageOptions {
+    /// A page on `addr` with no hold and no extra host names.
+    pub fn new(addr: SocketAddr) -> PageOptions {
+        PageOptions {
+            addr,
+            hold: Duration::ZERO,
+            allow_hosts: Vec::new(),
+        }
+    }
 }
 
 /// Parses `--http`'s value: `HOST:PORT`, `IP:PORT` or a bare `PORT` (127.0.0.1:PORT).
@@ -143,17 +180,41 @@ struct Encoded {
     jpeg_frame: [Option<u64>; 2],
 }
 
+/// The state JSON and when the tracking loop last wrote it.
+struct StateSlot {
+    json: String,
+    written: Option<Instant>,
+    ended: bool,
+}
+
+/// One connection being served: a handle on its socket (to cut it off), when it was
+/// accepted, and whether it may be cut off for a newer one (still sending its request,
+/// or draining after its answer).
+struct ConnSlot {
+    id: u64,
+    stream: TcpStream,
+    accepted: Instant,
+    evictable: bool,
+}
+
 struct Shared {
     started: Instant,
     /// Milliseconds since `started` of the last request (+1; 0 = never).
     last_request_ms: AtomicU64,
     slot: Mutex<Slot>,
-    state: Mutex<String>,
+    state: Mutex<StateSlot>,
     encoded: Mutex<Encoded>,
     sizes: [(u32, u32); 2],
     marker_names: Vec<String>,
     stop: AtomicBool,
-    connections: AtomicUsize,
+    /// The address listened on, and the extra host names allowed (`--http-allow-host`).
+    bound: SocketAddr,
+    allow_hosts: Vec<String>,
+    connections: Mutex<Vec<ConnSlot>>,
+    next_connection: AtomicU64,
+    /// Connections cut off for a newer one, and requests cut off at the deadline.
+    evicted: AtomicU64,
+    timed_out: AtomicU64,
     commands: SyncSender<Command>,
     /// Frames the tap handed over, and JPEGs encoded (for tests and measurements).
     frames_handed: AtomicU64,
@@ -164,6 +225,21 @@ impl Shared {
     fn touch(&self) {
         let ms = self.started.elapsed().as_millis() as u64 + 1;
         self.last_request_ms.store(ms, Ordering::Relaxed);
+    }
+
+    fn connections(&self) -> std::sync::MutexGuard<'_, Vec<ConnSlot>> {
+        self.connections.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Marks connection `id` as (not) evictable; false if it was cut off already.
+    fn set_evictable(&self, id: u64, evictable: bool) -> bool {
+        match self.connections().iter_mut().find(|c| c.id == id) {
+            Some(c) => {
+                c.evictable = evictable;
+                true
+            }
+            None => false,
+        }
     }
 
     fn viewer_active(&self) -> bool {
@@ -200,7 +276,11 @@ pub fn start(
             frame: 0,
             fresh: false,
         }),
-        state: Mutex::new(String::with_capacity(STATE_CAPACITY)),
+        state: Mutex::new(StateSlot {
+            json: String::with_capacity(STATE_CAPACITY),
+            written: None,
+            ended: false,
+        }),
         encoded: Mutex::new(Encoded {
             views: views(),
             frame: None,
@@ -211,7 +291,12 @@ pub fn start(
         sizes,
         marker_names: markers.iter().map(|m| m.name.clone()).collect(),
         stop: AtomicBool::new(false),
-        connections: AtomicUsize::new(0),
+        bound: addr,
+        allow_hosts: opts.allow_hosts.clone(),
+        connections: Mutex::new(Vec::with_capacity(MAX_CONNECTIONS)),
+        next_connection: AtomicU64::new(0),
+        evicted: AtomicU64::new(0),
+        timed_out: AtomicU64::new(0),
         commands: tx,
         frames_handed: AtomicU64::new(0),
         jpegs_encoded: AtomicU64::new(0),
@@ -383,11 +468,15 @@ impl PageTap {
     }
 
     /// Rewrites the state JSON (into its preallocated string) if the server is not
-    /// reading it.
+    /// reading it. Allocates nothing: names are escaped and colours formatted straight
+    /// into the string.
     fn write_state(&self, pipeline: &Pipeline, counts: RunCounts) {
-        let Ok(mut s) = self.shared.state.try_lock() else {
+        let Ok(mut slot) = self.shared.state.try_lock() else {
             return;
         };
+        slot.written = Some(Instant::now());
+        slot.ended = self.ended;
+        let s = &mut slot.json;
         s.clear();
         let out = pipeline.output();
         let _ = write!(
@@ -408,12 +497,15 @@ impl PageTap {
             if i > 0 {
                 s.push(',');
             }
+            s.push_str("{\"name\":");
+            push_json_str(s, &m.name);
+            s.push_str(",\"color\":\"");
+            push_hex_color(s, m.color);
+            s.push_str("\",\"tracker_color\":\"");
+            push_hex_color(s, trackers[0].color(i).unwrap_or(m.color));
             let _ = write!(
                 s,
-                "{{\"name\":\"{}\",\"color\":\"{}\",\"tracker_color\":\"{}\",\"edited\":{}",
-                json_escape(&m.name),
-                hex_color(m.color),
-                hex_color(trackers[0].color(i).unwrap_or(m.color)),
+                "\",\"edited\":{}",
                 self.edited.get(i).copied().unwrap_or(false)
             );
             let result = out.markers.get(i);
@@ -480,25 +572,87 @@ impl PageServer {
                 return;
             }
             let Ok(mut stream) = stream else { continue };
-            let _ = stream.set_read_timeout(Some(SOCKET_TIMEOUT));
-            let _ = stream.set_write_timeout(Some(SOCKET_TIMEOUT));
-            let n = self.shared.connections.fetch_add(1, Ordering::AcqRel);
-            if n >= MAX_CONNECTIONS {
-                self.shared.connections.fetch_sub(1, Ordering::AcqRel);
+            let Some(id) = self.admit(&stream) else {
+                let _ = stream.set_write_timeout(Some(Duration::from_millis(200)));
                 let _ = respond(&mut stream, &Response::error(503, "too many connections"));
                 continue;
-            }
+            };
             let shared = self.shared.clone();
             let spawned = std::thread::Builder::new()
                 .name("http-conn".into())
                 .spawn(move || {
-                    serve(&shared, stream);
-                    shared.connections.fetch_sub(1, Ordering::AcqRel);
+                    serve(&shared, id, stream);
+                    shared.connections().retain(|c| c.id != id);
                 });
             if spawned.is_err() {
-                self.shared.connections.fetch_sub(1, Ordering::AcqRel);
+                self.shared.connections().retain(|c| c.id != id);
             }
         }
+    }
+
+    /// A slot for a new connection: a free one, else the one of the oldest connection
+    /// still sending its request (or draining), which is cut off (a slow client cannot
+    /// hold the server: the newest connection always gets in while any slot is only
+    /// waiting). `None` when every slot is busy serving.
+    fn admit(&self, stream: &TcpStream) -> Option<u64> {
+        let handle = stream.try_clone().ok()?;
+        let mut conns = self.shared.connections();
+        if conns.len() >= MAX_CONNECTIONS {
+            let oldest = conns
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c.evictable)
+                .min_by_key(|(_, c)| c.accepted)
+                .map(|(i, _)| i)?;
+            let gone = conns.swap_remove(oldest);
+            let _ = gone.stream.shutdown(std::net::Shutdown::Both);
+            self.shared.evicted.fetch_add(1, Ordering::Relaxed);
+        }
+        let id = self.shared.next_connection.fetch_add(1, Ordering::Relaxed);
+        conns.push(ConnSlot {
+            id,
+            stream: handle,
+            accepted: Instant::now(),
+            evictable: true,
+        });
+        Some(id)
+    }
+}
+
+/// A stream whose reads and writes all end by `until`: each call's socket timeout is the
+/// time left, and past it a call fails with `TimedOut` (a client sending or reading one
+/// byte a second cannot stretch a connection past its deadline).
+struct Deadline<'a> {
+    stream: &'a TcpStream,
+    until: Instant,
+}
+
+impl Deadline<'_> {
+    fn left(&self) -> std::io::Result<Duration> {
+        match self.until.checked_duration_since(Instant::now()) {
+            Some(d) if !d.is_zero() => Ok(d),
+            _ => Err(std::io::ErrorKind::TimedOut.into()),
+        }
+    }
+}
+
+impl Read for Deadline<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        self.stream.set_read_timeout(Some(self.left()?))?;
+        let mut s = self.stream;
+        s.read(buf)
+    }
+}
+
+impl Write for Deadline<'_> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.stream.set_write_timeout(Some(self.left()?))?;
+        let mut s = self.stream;
+        s.write(buf)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
     }
 }
 
@@ -508,6 +662,10 @@ pub struct Request {
     pub method: String,
     /// The path without its query string.
     pub path: String,
+    /// The `Host`, `Origin` and `Sec-Fetch-Site` headers, where sent.
+    pub host: Option<String>,
+    pub origin: Option<String>,
+    pub fetch_site: Option<String>,
     pub body: Vec<u8>,
 }
 
@@ -518,12 +676,22 @@ pub enum RequestError {
     Bad(&'static str),
     /// Head or body over the limits (413).
     TooLarge,
-    /// The client closed or timed out before a full request.
+    /// The client closed before a full request.
     Closed,
+    /// The request did not arrive within [`REQUEST_DEADLINE`] (408).
+    TimedOut,
+}
+
+fn read_error(e: std::io::Error) -> RequestError {
+    match e.kind() {
+        std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock => RequestError::TimedOut,
+        _ => RequestError::Closed,
+    }
 }
 
 /// Reads one request: head up to [`MAX_HEAD`] bytes, body up to [`MAX_BODY`] bytes by
-/// `Content-Length` (chunked bodies are refused with 400).
+/// `Content-Length` (chunked bodies are refused with 400). Repeated `Host`, `Origin` or
+/// `Content-Length` headers are refused too (they could disagree).
 pub fn read_request(r: &mut impl Read) -> Result<Request, RequestError> {
     let mut buf = Vec::with_capacity(1024);
     let mut chunk = [0u8; 1024];
@@ -534,7 +702,7 @@ pub fn read_request(r: &mut impl Read) -> Result<Request, RequestError> {
         if buf.len() > MAX_HEAD {
             return Err(RequestError::TooLarge);
         }
-        let n = r.read(&mut chunk).map_err(|_| RequestError::Closed)?;
+        let n = r.read(&mut chunk).map_err(read_error)?;
         if n == 0 {
             return Err(if buf.is_empty() {
                 RequestError::Closed
@@ -566,20 +734,40 @@ pub fn read_request(r: &mut impl Read) -> Result<Request, RequestError> {
     if !target.starts_with('/') {
         return Err(RequestError::Bad("malformed target"));
     }
-    let mut length = 0usize;
+    let mut length = None;
+    let (mut host, mut origin, mut fetch_site) = (None, None, None);
     for h in lines {
         let Some((name, value)) = h.split_once(':') else {
             return Err(RequestError::Bad("malformed header"));
         };
         let value = value.trim();
+        let once = |slot: &mut Option<String>, what| match slot {
+            Some(_) => Err(RequestError::Bad(what)),
+            None => {
+                *slot = Some(value.to_string());
+                Ok(())
+            }
+        };
         if name.eq_ignore_ascii_case("content-length") {
-            length = value
-                .parse()
-                .map_err(|_| RequestError::Bad("bad Content-Length"))?;
+            if length.is_some() {
+                return Err(RequestError::Bad("repeated Content-Length"));
+            }
+            length = Some(
+                value
+                    .parse::<usize>()
+                    .map_err(|_| RequestError::Bad("bad Content-Length"))?,
+            );
         } else if name.eq_ignore_ascii_case("transfer-encoding") {
             return Err(RequestError::Bad("Transfer-Encoding is not supported"));
+        } else if name.eq_ignore_ascii_case("host") {
+            once(&mut host, "repeated Host")?;
+        } else if name.eq_ignore_ascii_case("origin") {
+            once(&mut origin, "repeated Origin")?;
+        } else if name.eq_ignore_ascii_case("sec-fetch-site") {
+            once(&mut fetch_site, "repeated Sec-Fetch-Site")?;
         }
     }
+    let length = length.unwrap_or(0);
     if length > MAX_BODY {
         return Err(RequestError::TooLarge);
     }
@@ -590,7 +778,7 @@ pub fn read_request(r: &mut impl Read) -> Result<Request, RequestError> {
     while body.len() < length {
         let n = r
             .read(&mut chunk[..(length - body.len()).min(1024)])
-            .map_err(|_| RequestError::Closed)?;
+            .map_err(read_error)?;
         if n == 0 {
             return Err(RequestError::Bad("body shorter than Content-Length"));
         }
@@ -600,12 +788,85 @@ pub fn read_request(r: &mut impl Read) -> Result<Request, RequestError> {
     Ok(Request {
         method: method.to_string(),
         path,
+        host,
+        origin,
+        fetch_site,
         body,
     })
 }
 
 fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
     hay.windows(needle.len()).position(|w| w == needle)
+}
+
+/// Splits a `Host` value (or an origin's authority) into the lower-case name (a trailing
+/// dot dropped) and the port, if one is given: `localhost:8080`, `[::1]:8080`, `pi.local`.
+fn split_host(host: &str) -> Option<(String, Option<u16>)> {
+    let (name, port) = match host.strip_prefix('[') {
+        Some(rest) => {
+            let (v6, after) = rest.split_once(']')?;
+            (format!("[{v6}]"), after)
+        }
+        None => match host.rsplit_once(':') {
+            Some((n, p)) => (n.to_string(), &host[n.len()..][..=p.len()]),
+            None => (host.to_string(), ""),
+        },
+    };
+    let port = match port.strip_prefix(':') {
+        Some(p) => Some(p.parse().ok()?),
+        None if port.is_empty() => None,
+        None => return None,
+    };
+    let name = name.trim_end_matches('.').to_ascii_lowercase();
+    (!name.is_empty() && !name.contains(':') || name.starts_with('[')).then_some((name, port))
+}
+
+/// Whether a request's `Host` is this page's: on the bound port (80 when the header has
+/// none), and either a loopback name (`localhost`, `127.0.0.1`, `[::1]`), the bound
+/// address itself, or one of `allowed` (`--http-allow-host NAME`, on the bound port, or
+/// `NAME:PORT`; case-insensitive). Anything else is refused, so a page on another site
+/// whose name is made to resolve to this machine (DNS rebinding) gets nothing: its
+/// requests carry its own name.
+pub fn host_allowed(host: &str, bound: SocketAddr, allowed: &[String]) -> bool {
+    let Some((name, port)) = split_host(host) else {
+        return false;
+    };
+    let port = port.unwrap_or(80);
+    let bound_name = match bound.ip() {
+        std::net::IpAddr::V4(ip) if !ip.is_unspecified() => Some(ip.to_string()),
+        std::net::IpAddr::V6(ip) if !ip.is_unspecified() => Some(format!("[{ip}]")),
+        _ => None,
+    };
+    let own = port == bound.port()
+        && (["localhost", "127.0.0.1", "[::1]"].contains(&name.as_str())
+            || bound_name.as_deref() == Some(name.as_str()));
+    own || allowed
+        .iter()
+        .filter_map(|a| split_host(a))
+        .any(|(n, p)| n == name && p.unwrap_or(bound.port()) == port)
+}
+
+/// Whether a state-changing request comes from this page itself (or from no browser).
+/// A browser sends `Sec-Fetch-Site` (Chromium, Firefox, Safari since 2023): only
+/// `same-origin` and `none` (typed or bookmarked) pass. Without it, `Origin` must be
+/// `http://` and the request's own (already checked) `Host`. A request with neither is
+/// not from a browser page (curl, a script) and passes; cross-site form posts from a
+/// browser always carry one of them. This is the rule of Go's
+/// `net/http.CrossOriginProtection`.
+pub fn same_origin(req: &Request) -> bool {
+    if let Some(site) = &req.fetch_site {
+        return site.eq_ignore_ascii_case("same-origin") || site.eq_ignore_ascii_case("none");
+    }
+    let Some(origin) = &req.origin else {
+        return true;
+    };
+    let (Some(authority), Some(host)) = (origin.strip_prefix("http://"), &req.host) else {
+        return false;
+    };
+    match (split_host(authority), split_host(host)) {
+        (Some((a, pa)), Some((b, pb))) => a == b && pa.unwrap_or(80) == pb.unwrap_or(80),
+        _ => false,
+    }
 }
 
 /// A response to write.
@@ -640,8 +901,10 @@ fn reason(status: u16) -> &'static str {
     match status {
         200 => "OK",
         400 => "Bad Request",
+        403 => "Forbidden",
         404 => "Not Found",
         405 => "Method Not Allowed",
+        408 => "Request Timeout",
         409 => "Conflict",
         413 => "Payload Too Large",
         422 => "Unprocessable Entity",
@@ -667,21 +930,42 @@ fn respond(w: &mut impl Write, r: &Response) -> std::io::Result<()> {
     w.flush()
 }
 
-fn serve(shared: &Shared, mut stream: TcpStream) {
-    let response = match read_request(&mut stream) {
+fn serve(shared: &Shared, id: u64, stream: TcpStream) {
+    let accepted = Instant::now();
+    let request = read_request(&mut Deadline {
+        stream: &stream,
+        until: accepted + REQUEST_DEADLINE,
+    });
+    // Serving: not to be cut off for a newer connection. Gone already: it was.
+    if !shared.set_evictable(id, false) {
+        return;
+    }
+    let response = match request {
         Ok(req) => route(shared, &req),
         Err(RequestError::Closed) => return,
+        Err(RequestError::TimedOut) => {
+            shared.timed_out.fetch_add(1, Ordering::Relaxed);
+            Response::error(408, "the request did not arrive in time")
+        }
         Err(RequestError::TooLarge) => Response::error(413, "request too large"),
         Err(RequestError::Bad(m)) => Response::error(400, m),
     };
-    let _ = respond(&mut stream, &response);
+    let mut out = Deadline {
+        stream: &stream,
+        until: Instant::now() + RESPONSE_DEADLINE,
+    };
+    let _ = respond(&mut out, &response);
     let _ = stream.shutdown(std::net::Shutdown::Write);
     // Drain what the client still sends (an oversized body) so closing does not reset
-    // the connection before it read the answer.
+    // the connection before it read the answer; for a short while in all.
+    shared.set_evictable(id, true);
     let mut sink = [0u8; 1024];
-    let _ = stream.set_read_timeout(Some(Duration::from_millis(200)));
+    let mut drain = Deadline {
+        stream: &stream,
+        until: Instant::now() + DRAIN_DEADLINE,
+    };
     let mut drained = 0;
-    while let Ok(n) = stream.read(&mut sink) {
+    while let Ok(n) = drain.read(&mut sink) {
         drained += n;
         if n == 0 || drained > 1 << 20 {
             break;
@@ -690,6 +974,18 @@ fn serve(shared: &Shared, mut stream: TcpStream) {
 }
 
 fn route(shared: &Shared, req: &Request) -> Response {
+    let Some(host) = &req.host else {
+        return Response::error(400, "no Host header");
+    };
+    if !host_allowed(host, shared.bound, &shared.allow_hosts) {
+        return Response::error(
+            403,
+            &format!(
+                "Host {host:?} is not this page's address; to reach the page by that name, \
+                 start track with --http-allow-host NAME"
+            ),
+        );
+    }
     let allowed = match req.path.as_str() {
         "/" | "/index.html" | "/state.json" | "/view/left.jpg" | "/view/right.jpg" => "GET",
         "/color" | "/save" => "POST",
@@ -700,23 +996,18 @@ fn route(shared: &Shared, req: &Request) -> Response {
         r.extra = format!("Allow: {allowed}\r\n");
         return r;
     }
+    if allowed == "POST" && !same_origin(req) {
+        return Response::error(
+            403,
+            "cross-origin request refused: only the page itself may",
+        );
+    }
     shared.touch();
     match req.path.as_str() {
         "/" | "/index.html" => {
             Response::ok("text/html; charset=utf-8", INDEX_HTML.as_bytes().to_vec())
         }
-        "/state.json" => {
-            let s = match shared.state.lock() {
-                Ok(s) => s.clone(),
-                Err(p) => p.into_inner().clone(),
-            };
-            let body = if s.is_empty() {
-                "{\"frame\":null,\"markers\":[]}".to_string()
-            } else {
-                s
-            };
-            Response::ok("application/json", body.into_bytes())
-        }
+        "/state.json" => Response::ok("application/json", state_json(shared).into_bytes()),
         "/view/left.jpg" => view(shared, Side::Left),
         "/view/right.jpg" => view(shared, Side::Right),
         "/color" => color(shared, &req.body),
@@ -725,6 +1016,30 @@ fn route(shared: &Shared, req: &Request) -> Response {
             command(shared, Command::Save { reply: tx }, rx)
         }
         _ => Response::error(404, "no such page"),
+    }
+}
+
+/// The state JSON with `age_ms`, how long ago the tracking loop wrote it. No state yet,
+/// or one older than [`STALE_STATE`], on a running run (the loop stops writing it when
+/// nobody has asked for [`VIEWER_TIMEOUT`]) is first given up to [`FRESH_WAIT`] to be
+/// rewritten, now that a viewer asks again; a run whose frames stopped coming answers
+/// with the old state and its age.
+fn state_json(shared: &Shared) -> String {
+    let lock = || shared.state.lock().unwrap_or_else(|p| p.into_inner());
+    let stale = |s: &StateSlot| !s.ended && s.written.is_none_or(|t| t.elapsed() > STALE_STATE);
+    let first = lock().written;
+    if stale(&lock()) {
+        let end = Instant::now() + FRESH_WAIT;
+        while Instant::now() < end && lock().written == first {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+    let s = lock();
+    match s.written {
+        Some(t) if s.json.len() > 1 => {
+            format!("{{\"age_ms\":{},{}", t.elapsed().as_millis(), &s.json[1..])
+        }
+        _ => "{\"frame\":null,\"age_ms\":null,\"markers\":[]}".to_string(),
     }
 }
 
@@ -862,18 +1177,32 @@ fn command(shared: &Shared, cmd: Command, rx: Receiver<Result<String, String>>) 
 
 /// Escapes a string for a JSON string literal.
 fn json_escape(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
+    let mut out = String::with_capacity(s.len() + 2);
+    push_json_str(&mut out, s);
+    out[1..out.len() - 1].to_string()
+}
+
+/// Appends `s` as a JSON string literal, quotes included (no allocation beyond the
+/// string's own growth).
+fn push_json_str(out: &mut String, s: &str) {
+    out.push('"');
     for c in s.chars() {
         match c {
             '"' => out.push_str("\\\""),
             '\\' => out.push_str("\\\\"),
-            c if (c as u32) < 0x20 => {
+            // `<` too, so a string never closes a <script> it is pasted into.
+            c if (c as u32) < 0x20 || c == '<' => {
                 let _ = write!(out, "\\u{:04x}", c as u32);
             }
             c => out.push(c),
         }
     }
-    out
+    out.push('"');
+}
+
+/// Appends `#rrggbb` (as [`hex_color`] writes it).
+fn push_hex_color(out: &mut String, c: [u8; 3]) {
+    let _ = write!(out, "#{:02x}{:02x}{:02x}", c[0], c[1], c[2]);
 }
 
 #[cfg(test)]
@@ -919,6 +1248,10 @@ mod tests {
         let mut big = b"GET / HTTP/1.1\r\n".to_vec();
         big.extend(std::iter::repeat_n(b'a', MAX_HEAD + 10));
         assert_eq!(parse(&big), Err(RequestError::TooLarge));
+        assert_eq!(
+            parse(b"GET / HTTP/1.1\r\nHost: a\r\nhost: b\r\n\r\n"),
+            Err(RequestError::Bad("repeated Host"))
+        );
         assert_eq!(parse(b""), Err(RequestError::Closed));
         assert!(matches!(
             parse(b"POST /color HTTP/1.1\r\nContent-Length: 10\r\n\r\nabc"),
@@ -963,10 +1296,16 @@ mod tests {
         assert!(parse_addr("nonsense").is_err());
     }
 
+    /// Sends `request` with a `Host: ADDR` header added after its first line.
     fn raw(addr: SocketAddr, request: &[u8]) -> String {
         let mut s = TcpStream::connect(addr).unwrap();
         s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-        let _ = s.write_all(request);
+        let mut request = request.to_vec();
+        if let Some(i) = find(&request, b"\r\n") {
+            let host = format!("\r\nHost: {addr}");
+            request.splice(i..i, host.bytes());
+        }
+        let _ = s.write_all(&request);
         let mut out = Vec::new();
         let _ = s.read_to_end(&mut out);
         String::from_utf8_lossy(&out).into_owned()
@@ -991,10 +1330,7 @@ mod tests {
             .with_frames(1);
         let path = crate::scene::write_recording(&spec, dir).unwrap();
         let config = crate::config::Config::load(&path).unwrap();
-        let opts = PageOptions {
-            addr: "127.0.0.1:0".parse().unwrap(),
-            hold: Duration::ZERO,
-        };
+        let opts = PageOptions::new("127.0.0.1:0".parse().unwrap());
         let tap = start(
             &opts,
             &config.markers,
@@ -1005,8 +1341,8 @@ mod tests {
         .unwrap();
         let a = tap.addr();
         assert!(!tap.viewer_active());
-        let cases: [(&[u8], &str); 11] = [
-            (b"GET / HTTP/1.1\r\nHost: x\r\n\r\n", "200"),
+        let cases: [(&[u8], &str); 13] = [
+            (b"GET / HTTP/1.1\r\n\r\n", "200"),
             (b"GET /state.json HTTP/1.1\r\n\r\n", "200"),
             // No frame handed over yet.
             (b"GET /view/left.jpg HTTP/1.1\r\n\r\n", "503"),
@@ -1021,6 +1357,8 @@ mod tests {
             (b"POST /color HTTP/1.1\r\nContent-Length: 100000\r\n\r\n", "413"),
             (b"GARBAGE\r\n\r\n", "400"),
             (b"GET / HTTP/1.1\r\nTransfer-Encoding: chunked\r\n\r\n", "400"),
+            (b"GET / HTTP/1.1\r\nHost: x\r\n\r\n", "400"),
+            (b"GET / HTTP/1.1\r\nContent-Length: 0\r\nContent-Length: 5\r\n\r\n", "400"),
         ];
         for (req, want) in cases {
             let r = raw(a, req);
@@ -1064,10 +1402,7 @@ mod tests {
         );
         let meta = crate::frame::FrameMeta { seq: 0, t_us: 0 };
         pipeline.step(meta, &l, &r);
-        let opts = PageOptions {
-            addr: "127.0.0.1:0".parse().unwrap(),
-            hold: Duration::ZERO,
-        };
+        let opts = PageOptions::new("127.0.0.1:0".parse().unwrap());
         let mut tap = start(
             &opts,
             &config.markers,
@@ -1111,5 +1446,72 @@ mod tests {
     #[test]
     fn json_escapes() {
         assert_eq!(json_escape("a\"b\\c\n"), "a\\\"b\\\\c\\u000a");
+        assert_eq!(json_escape("</script>"), "\\u003c/script>");
+    }
+
+    #[test]
+    fn hosts() {
+        let local: SocketAddr = "127.0.0.1:8080".parse().unwrap();
+        let any: SocketAddr = "0.0.0.0:8080".parse().unwrap();
+        let lan: SocketAddr = "192.168.1.20:8080".parse().unwrap();
+        let none: &[String] = &[];
+        for h in [
+            "127.0.0.1:8080",
+            "localhost:8080",
+            "LocalHost.:8080",
+            "[::1]:8080",
+        ] {
+            assert!(host_allowed(h, local, none), "{h}");
+            assert!(host_allowed(h, any, none), "{h}");
+        }
+        assert!(host_allowed("192.168.1.20:8080", lan, none));
+        for h in [
+            "rebind.evil.example:8080",
+            "127.0.0.1:8081",
+            "localhost",
+            "192.168.1.20:8080",
+            "",
+            ":8080",
+            "localhost:x",
+            "[::1",
+            "::1:8080",
+        ] {
+            assert!(!host_allowed(h, any, none), "{h}");
+        }
+        let named = ["Pi.local".to_string(), "mocap:9000".to_string()];
+        assert!(host_allowed("pi.local:8080", any, &named));
+        assert!(!host_allowed("pi.local:9000", any, &named));
+        assert!(host_allowed("mocap:9000", any, &named));
+        assert!(!host_allowed("mocap:8080", any, &named));
+        let port80: SocketAddr = "0.0.0.0:80".parse().unwrap();
+        assert!(host_allowed("localhost", port80, none));
+    }
+
+    #[test]
+    fn origins() {
+        let req = |origin: Option<&str>, site: Option<&str>| Request {
+            method: "POST".into(),
+            path: "/save".into(),
+            host: Some("127.0.0.1:8080".into()),
+            origin: origin.map(Into::into),
+            fetch_site: site.map(Into::into),
+            body: Vec::new(),
+        };
+        assert!(same_origin(&req(None, None)));
+        assert!(same_origin(&req(Some("http://127.0.0.1:8080"), None)));
+        assert!(same_origin(&req(
+            Some("http://evil.example"),
+            Some("same-origin")
+        )));
+        assert!(same_origin(&req(None, Some("none"))));
+        assert!(!same_origin(&req(Some("http://evil.example"), None)));
+        assert!(!same_origin(&req(Some("http://127.0.0.1:8081"), None)));
+        assert!(!same_origin(&req(Some("https://127.0.0.1:8080"), None)));
+        assert!(!same_origin(&req(Some("null"), None)));
+        assert!(!same_origin(&req(None, Some("cross-site"))));
+        assert!(!same_origin(&req(
+            Some("http://127.0.0.1:8080"),
+            Some("same-site")
+        )));
     }
 }
