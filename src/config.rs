@@ -587,6 +587,120 @@ fn create_exclusive(
     ))
 }
 
+// ---- the colours file (`track --colors FILE`) ------------------------------------------
+
+/// The colours file as written (see [`Config::apply_colors`]).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawColors {
+    #[serde(default)]
+    marker: Vec<RawColor>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawColor {
+    name: String,
+    color: String,
+}
+
+/// The colours of a colours file's text, checked against `markers`: `(marker index,
+/// colour)` per table. Errors name the file and the table's key.
+fn parse_colors(
+    path: &Path,
+    text: &str,
+    markers: &[MarkerConfig],
+) -> Result<Vec<(usize, [u8; 3])>, ConfigError> {
+    let err = |message: String| ConfigError {
+        file: path.to_path_buf(),
+        message,
+    };
+    let raw: RawColors = from_toml(text).map_err(err)?;
+    let mut out = Vec::with_capacity(raw.marker.len());
+    for (i, m) in raw.marker.iter().enumerate() {
+        let name = m.name.trim();
+        let k = markers.iter().position(|c| c.name == name).ok_or_else(|| {
+            err(format!(
+                "marker[{i}].name: {name:?} is not a marker of the config (it has {})",
+                markers
+                    .iter()
+                    .map(|c| c.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ))
+        })?;
+        let color = parse_hex_color(&m.color).ok_or_else(|| {
+            err(format!(
+                "marker[{i}].color ({name}): {:?} is not an sRGB hex colour like \"#d0306a\"",
+                m.color
+            ))
+        })?;
+        out.push((k, color));
+    }
+    Ok(out)
+}
+
+impl Config {
+    /// The colours file: `[[marker]]` tables of `name` and `color` only, laid over the
+    /// config's markers by name. It is what the setup page's Save writes when the config
+    /// itself is not to be written (the packaged `/etc/marker-mocap/config.toml`, read-only
+    /// under the service's `ProtectSystem=strict`: the unit gives
+    /// `--colors /var/lib/marker-mocap/colors.toml`, in its `StateDirectory`).
+    ///
+    /// ```toml
+    /// [[marker]]
+    /// name = "l_hand"
+    /// color = "#2f8ad0"
+    /// ```
+    ///
+    /// Lays the colours file at `path` over the markers' colours. A file that does not
+    /// exist yet (nothing saved) changes nothing; a name that is not one of the config's
+    /// markers, a bad colour or any other key is an error naming the file and the key.
+    pub fn apply_colors(&mut self, path: &Path) -> Result<(), ConfigError> {
+        let text = match read_text(path, MAX_FILE_BYTES, "colours file") {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            Err(e) => {
+                return Err(ConfigError {
+                    file: path.to_path_buf(),
+                    message: format!("cannot read: {e}"),
+                })
+            }
+        };
+        for (k, color) in parse_colors(path, &text, &self.markers)? {
+            self.markers[k].color = color;
+        }
+        Ok(())
+    }
+}
+
+/// Writes `edited`'s colours into the colours file at `path` (creating it), each marker's
+/// `color` value replaced in place or its table appended, every other byte kept, as
+/// [`write_markers_atomically`] does for a config; `markers` are the config's, which every
+/// name must be one of. The file is replaced as [`replace_file`] does it.
+pub fn write_colors_atomically(
+    path: &Path,
+    edited: &[MarkerConfig],
+    markers: &[MarkerConfig],
+) -> Result<(), ConfigError> {
+    let err = |message: String| ConfigError {
+        file: path.to_path_buf(),
+        message,
+    };
+    let text = match read_text(path, MAX_FILE_BYTES, "colours file") {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            "# Marker colours saved from the setup page (marker-mocap track --colors); \
+             they replace the config's.\n"
+                .to_string()
+        }
+        Err(e) => return Err(err(format!("cannot read: {e}"))),
+    };
+    let edited_text = with_marker_colors(&text, edited).map_err(err)?;
+    parse_colors(path, &edited_text, markers)?;
+    replace_file(path, edited_text.as_bytes()).map_err(err)
+}
+
 /// The config text with each marker's `color` value replaced (see
 /// [`write_markers_atomically`]).
 pub fn with_marker_colors(text: &str, markers: &[MarkerConfig]) -> Result<String, String> {
@@ -992,6 +1106,53 @@ particles = 50
             std::fs::read_to_string(real_dir.join("rig.toml.bak")).unwrap(),
             GOOD
         );
+    }
+
+    #[test]
+    fn a_colours_file_lies_over_the_config() {
+        let tmp = tempfile::Builder::new()
+            .prefix("mm-config-colors-")
+            .tempdir()
+            .unwrap();
+        let file = tmp.path().join("colors.toml");
+        let mut c = parse(GOOD).unwrap();
+        // Nothing saved yet: nothing changes.
+        c.apply_colors(&file).unwrap();
+        assert_eq!(c.markers[1].color, [0xd0, 0x30, 0x6a]);
+        let mut edited = c.markers[1].clone();
+        edited.color = [1, 2, 3];
+        write_colors_atomically(&file, std::slice::from_ref(&edited), &c.markers).unwrap();
+        edited.color = [4, 5, 6];
+        write_colors_atomically(&file, std::slice::from_ref(&edited), &c.markers).unwrap();
+        let text = std::fs::read_to_string(&file).unwrap();
+        assert_eq!(text.matches("[[marker]]").count(), 1, "{text}");
+        let mut c = parse(GOOD).unwrap();
+        c.apply_colors(&file).unwrap();
+        assert_eq!(c.markers[0].color, [0xd0, 0x30, 0x6a]);
+        assert_eq!(c.markers[1].color, [4, 5, 6]);
+        assert!(tmp.path().join("colors.toml.bak").exists());
+        for (bad, want) in [
+            (
+                "[[marker]]\nname = \"nose\"\ncolor = \"#010203\"\n",
+                "marker[0].name: \"nose\" is not a marker",
+            ),
+            (
+                "[[marker]]\nname = \"l_shoulder\"\ncolor = \"red\"\n",
+                "marker[0].color (l_shoulder)",
+            ),
+            (
+                "[[marker]]\nname = \"l_shoulder\"\nsize = 3\n",
+                "unknown field `size`",
+            ),
+            ("[camera]\n", "unknown field `camera`"),
+        ] {
+            std::fs::write(&file, bad).unwrap();
+            let e = c.apply_colors(&file).unwrap_err().to_string();
+            assert!(
+                e.starts_with(&format!("{}: ", file.display())) && e.contains(want),
+                "{e}"
+            );
+        }
     }
 
     #[test]

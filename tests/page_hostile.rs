@@ -40,7 +40,7 @@ impl Rig {
             &opts,
             &config.markers,
             [(16, 8), (16, 8)],
-            path.clone(),
+            page::SaveTarget::Config(path.clone()),
             &mut std::io::sink(),
         )
         .unwrap();

@@ -211,3 +211,180 @@ fn the_servo_rig_ends_at_neutral() {
     );
     assert_eq!(commands.last(), Some(&"#0P1000"), "{commands:?}");
 }
+
+/// The unit's `[Service]` lines as (key, value), in order.
+fn unit_lines() -> Vec<(String, String)> {
+    let unit = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("boards/common/marker-mocap.service"),
+    )
+    .unwrap();
+    unit.lines()
+        .skip_while(|l| l.trim() != "[Service]")
+        .skip(1)
+        .take_while(|l| !l.starts_with('['))
+        .filter(|l| !l.trim_start().starts_with('#'))
+        .filter_map(|l| l.split_once('='))
+        .map(|(k, v)| (k.trim().to_string(), v.trim().to_string()))
+        .collect()
+}
+
+/// The value after `flag` in the unit's ExecStart.
+fn exec_arg(flag: &str) -> String {
+    let exec = unit_lines()
+        .into_iter()
+        .find(|(k, _)| k == "ExecStart")
+        .map(|(_, v)| v)
+        .expect("ExecStart");
+    let words: Vec<&str> = exec.split_whitespace().collect();
+    let i = words.iter().position(|w| *w == flag).expect(flag);
+    words[i + 1].to_string()
+}
+
+/// Under the unit's `ProtectSystem=strict` only its StateDirectory (and the other
+/// *Directory= and ReadWritePaths= entries) is writable: the colours file the page saves
+/// to (with its temporary files and `.bak`, which go beside it) must be there, and the
+/// config is not. (Save used to write the config in /etc: 409 on every Pi.)
+#[test]
+fn the_unit_saves_colours_where_it_may_write() {
+    let lines = unit_lines();
+    let get = |key: &str| -> Vec<String> {
+        lines
+            .iter()
+            .filter(|(k, _)| k == key)
+            .map(|(_, v)| v.clone())
+            .collect()
+    };
+    assert_eq!(get("ProtectSystem"), ["strict"]);
+    let mut writable: Vec<String> = Vec::new();
+    for (key, root) in [
+        ("StateDirectory", "/var/lib"),
+        ("CacheDirectory", "/var/cache"),
+        ("LogsDirectory", "/var/log"),
+        ("RuntimeDirectory", "/run"),
+    ] {
+        for v in get(key) {
+            writable.extend(v.split_whitespace().map(|d| format!("{root}/{d}")));
+        }
+    }
+    writable.extend(get("ReadWritePaths").into_iter().flat_map(|v| {
+        v.split_whitespace()
+            .map(|p| p.trim_start_matches(['-', '+']).to_string())
+            .collect::<Vec<_>>()
+    }));
+    let inside = |p: &str| {
+        writable
+            .iter()
+            .any(|w| Path::new(p).parent().is_some_and(|d| d.starts_with(w)))
+    };
+    let colors = exec_arg("--colors");
+    let config = exec_arg("--config");
+    assert!(
+        inside(&colors),
+        "{colors} is not writable under the unit: {writable:?}"
+    );
+    assert!(!inside(&config), "{config}");
+    assert!(config.starts_with("/etc/"), "{config}");
+}
+
+/// The unit's own command line, with /etc/marker-mocap and /var/lib/marker-mocap mapped
+/// to two test folders (the first made read-only) and `--http` added as a user would with
+/// `systemctl edit`: a colour set on the page is saved into the colours file, nothing in
+/// the config's folder changes, and the next start lays the saved colour over the config.
+#[test]
+fn save_under_the_units_command_line_writes_only_the_state_directory() {
+    use std::io::{BufRead, BufReader, Read, Write};
+    use std::os::unix::fs::PermissionsExt;
+    let dir = long_run("unit-save");
+    let (etc, state) = (dir.join("etc"), dir.join("state"));
+    std::fs::create_dir_all(&etc).unwrap();
+    std::fs::create_dir_all(&state).unwrap();
+    for f in ["config.toml", "calibration.toml", "left.yuv", "right.yuv"] {
+        std::fs::rename(dir.join(f), etc.join(f)).unwrap();
+    }
+    let map = |p: String| {
+        p.replace("/etc/marker-mocap", &etc.display().to_string())
+            .replace("/var/lib/marker-mocap", &state.display().to_string())
+    };
+    let (config, colors) = (map(exec_arg("--config")), map(exec_arg("--colors")));
+    let listing = |d: &Path| {
+        let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| {
+                let e = e.unwrap();
+                let data = std::fs::read(e.path()).map(|b| b[..b.len().min(64)].to_vec());
+                (
+                    e.file_name().into_string().unwrap(),
+                    data.unwrap_or_default(),
+                )
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let etc_before = listing(&etc);
+    std::fs::set_permissions(&etc, std::fs::Permissions::from_mode(0o555)).unwrap();
+    let start = |extra: &[&str]| {
+        let mut child = common::bin()
+            .args(["track", "--config", &config, "--colors", &colors, "--quiet"])
+            .args(["--http", "127.0.0.1:0"])
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+        let addr: std::net::SocketAddr = loop {
+            let line = lines.next().expect("no page address").unwrap();
+            if let Some((_, a)) = line.split_once("setup page: http://") {
+                break a.trim_end_matches('/').parse().unwrap();
+            }
+        };
+        std::thread::spawn(move || for _ in lines {});
+        (Killed(child), addr)
+    };
+    let http = |addr, method: &str, path: &str, body: &str| {
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+        write!(
+            s,
+            "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Length: {}\r\n\r\n{body}",
+            body.len()
+        )
+        .unwrap();
+        let mut out = String::new();
+        let _ = s.read_to_string(&mut out);
+        out
+    };
+    let (mut run, addr) = start(&[]);
+    let set = http(addr, "POST", "/color", "marker=l_hand&camera=left&u=3&v=3");
+    assert!(set.starts_with("HTTP/1.1 200"), "{set}");
+    let color = set.split("\"color\":\"").nth(1).unwrap()[..7].to_string();
+    let saved = http(addr, "POST", "/save", "");
+    assert!(saved.starts_with("HTTP/1.1 200"), "{saved}");
+    assert!(saved.contains("colors.toml"), "{saved}");
+    let pid = run.0.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
+    assert_eq!(run.0.wait().unwrap().code(), Some(0));
+    std::fs::set_permissions(&etc, std::fs::Permissions::from_mode(0o755)).unwrap();
+    assert_eq!(listing(&etc), etc_before, "the config's folder changed");
+    let text = std::fs::read_to_string(&colors).unwrap();
+    assert!(
+        text.contains("name = \"l_hand\"") && text.contains(&color),
+        "{text}"
+    );
+    // The next start lays it over the config.
+    let (_run, addr) = start(&["--frames", "1", "--http-hold", "60"]);
+    let state = http(addr, "GET", "/state.json", "");
+    let hand = state
+        .split("{\"name\":\"l_hand\"")
+        .nth(1)
+        .unwrap_or_default();
+    assert!(
+        hand.starts_with(&format!(",\"color\":\"{color}\"")),
+        "{state}"
+    );
+}

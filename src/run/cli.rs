@@ -32,6 +32,14 @@ pub enum Command {
         /// The run's config.toml.
         #[arg(long)]
         config: PathBuf,
+        #[arg(
+            long,
+            value_name = "FILE",
+            help = "Marker colours laid over the config's: a file of [[marker]] tables with \
+                    name and color (it need not exist yet). The setup page's Save writes here \
+                    instead of into the config (the service's /etc config is read-only)."
+        )]
+        colors: Option<PathBuf>,
         /// Write per-frame, per-marker 2D and 3D positions here (`-`: standard output).
         #[arg(long)]
         trace: Option<PathBuf>,
@@ -80,12 +88,16 @@ pub enum Command {
         /// With --http: keep serving the page this many seconds after the last frame.
         #[arg(long, value_name = "SECONDS", default_value_t = 0.0, requires = "http")]
         http_hold: f64,
-        /// With --http: also answer requests for the page by this host name or address
-        /// (NAME, on the --http port, or NAME:PORT), e.g. the Pi's name or LAN address
-        /// when the page is reached from another machine. Besides these, only the bound
-        /// address and localhost, 127.0.0.1 and [::1] are answered (a guard against DNS
-        /// rebinding). Repeatable.
-        #[arg(long = "http-allow-host", value_name = "NAME", requires = "http")]
+        #[arg(
+            long = "http-allow-host",
+            value_name = "NAME",
+            requires = "http",
+            help = "With --http: also answer requests for the page by this host name or \
+                    address (NAME, on the --http port, or NAME:PORT), e.g. the Pi's name or \
+                    LAN address when the page is reached from another machine. Besides \
+                    these, only the bound address and localhost, 127.0.0.1 and [::1] are \
+                    answered (a guard against DNS rebinding). Repeatable."
+        )]
         http_allow_hosts: Vec<String>,
         /// Print no summary and no progress bar.
         #[arg(long, short)]
@@ -206,6 +218,7 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     match cli.command {
         Command::Track {
             config,
+            colors,
             trace,
             angles,
             seed,
@@ -226,6 +239,7 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             }
             let opts = TrackOptions {
                 config,
+                colors,
                 trace,
                 angles,
                 seed,

@@ -48,7 +48,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::config::{hex_color, write_markers_atomically, MarkerConfig};
+use crate::config::{hex_color, write_colors_atomically, write_markers_atomically, MarkerConfig};
 use crate::frame::{frame_len, YuyvFrame};
 use crate::overlay::image::{rgb_len, yuyv_to_rgb};
 use crate::overlay::Overlay;
@@ -114,6 +114,25 @@ impl PageOptions {
             addr,
             hold: Duration::ZERO,
             allow_hosts: Vec::new(),
+        }
+    }
+}
+
+/// Where the page's *Save config* writes the colours.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum SaveTarget {
+    /// Into the config itself (its `color` values replaced in place).
+    Config(PathBuf),
+    /// Into a colours file laid over a config that is not written (`track --colors`; the
+    /// service's config in `/etc` is read-only): the colours of the markers set from the
+    /// page.
+    Colors(PathBuf),
+}
+
+impl SaveTarget {
+    fn path(&self) -> &std::path::Path {
+        match self {
+            SaveTarget::Config(p) | SaveTarget::Colors(p) => p,
         }
     }
 }
@@ -256,7 +275,7 @@ pub fn start(
     opts: &PageOptions,
     markers: &[MarkerConfig],
     sizes: [(u32, u32); 2],
-    config: PathBuf,
+    save: SaveTarget,
     log: &mut dyn Write,
 ) -> Result<PageTap, Error> {
     let listener = TcpListener::bind(opts.addr)
@@ -314,8 +333,9 @@ pub fn start(
         commands: rx,
         overlay: Overlay::new(markers),
         markers: markers.to_vec(),
+        original: markers.to_vec(),
         edited: vec![false; markers.len()],
-        config,
+        save,
         addr,
         thread: Some(thread),
         saves: 0,
@@ -330,8 +350,10 @@ pub struct PageTap {
     overlay: Overlay,
     /// The markers with the colours set from the page.
     markers: Vec<MarkerConfig>,
+    /// The markers as the run started (what a colours file is checked against).
+    original: Vec<MarkerConfig>,
     edited: Vec<bool>,
-    config: PathBuf,
+    save: SaveTarget,
     addr: SocketAddr,
     thread: Option<JoinHandle<()>>,
     saves: u64,
@@ -452,15 +474,36 @@ impl PageTap {
                 let _ = reply.try_send(result);
             }
             Command::Save { reply } => {
-                let result = match write_markers_atomically(&self.config, &self.markers) {
+                let written = match &self.save {
+                    SaveTarget::Config(p) => write_markers_atomically(p, &self.markers),
+                    SaveTarget::Colors(p) => {
+                        let edited: Vec<MarkerConfig> = (self.markers.iter().zip(&self.edited))
+                            .filter(|(_, e)| **e)
+                            .map(|(m, _)| m.clone())
+                            .collect();
+                        write_colors_atomically(p, &edited, &self.original)
+                    }
+                };
+                let written = written.map_err(|e| {
+                    let m = e.to_string();
+                    let read_only = m.contains("os error 30") || m.contains("os error 13");
+                    match &self.save {
+                        SaveTarget::Config(_) if read_only => format!(
+                            "{m} (the config's folder is not writable: start track with \
+                             --colors FILE in a writable folder, and Save writes there)"
+                        ),
+                        _ => m,
+                    }
+                });
+                let result = match written {
                     Ok(()) => {
                         self.saves += 1;
                         Ok(format!(
                             "{{\"saved\":\"{}\"}}",
-                            json_escape(&self.config.display().to_string())
+                            json_escape(&self.save.path().display().to_string())
                         ))
                     }
-                    Err(e) => Err(e.to_string()),
+                    Err(m) => Err(m),
                 };
                 let _ = reply.try_send(result);
             }
@@ -1335,7 +1378,7 @@ mod tests {
             &opts,
             &config.markers,
             [(160, 120), (160, 120)],
-            path.clone(),
+            SaveTarget::Config(path.clone()),
             &mut std::io::sink(),
         )
         .unwrap();
@@ -1407,7 +1450,7 @@ mod tests {
             &opts,
             &config.markers,
             [(w, h); 2],
-            path,
+            SaveTarget::Config(path),
             &mut std::io::sink(),
         )
         .unwrap();

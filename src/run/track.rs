@@ -25,6 +25,10 @@ use super::Error;
 #[derive(Clone, Debug)]
 pub struct TrackOptions {
     pub config: PathBuf,
+    /// `--colors`: a colours file laid over the config's marker colours, and where the
+    /// setup page's Save writes (the config is then never written). See
+    /// [`Config::apply_colors`].
+    pub colors: Option<PathBuf>,
     pub trace: Option<PathBuf>,
     pub angles: Option<PathBuf>,
     pub seed: u64,
@@ -47,6 +51,7 @@ impl TrackOptions {
     pub fn new(config: impl Into<PathBuf>) -> TrackOptions {
         TrackOptions {
             config: config.into(),
+            colors: None,
             trace: None,
             angles: None,
             seed: crate::pipeline::DEFAULT_SEED,
@@ -352,11 +357,14 @@ impl Run {
     /// Loads everything and creates the output files. Warnings go to `log`.
     pub fn start(opts: &TrackOptions, log: &mut dyn Write) -> Result<Run, Error> {
         let Setup {
-            config,
+            mut config,
             calibration,
             source,
             warnings,
         } = setup(&opts.config)?;
+        if let Some(c) = &opts.colors {
+            config.apply_colors(c)?;
+        }
         // Everything that can fail is opened before any warning is printed, so a bad
         // output or file is the one line a user sees.
         let mut out_configs = config.outputs.clone();
@@ -407,7 +415,10 @@ impl Run {
                     (config.left.width, config.left.height),
                     (config.right.width, config.right.height),
                 ],
-                opts.config.clone(),
+                match &opts.colors {
+                    Some(c) => page::SaveTarget::Colors(c.clone()),
+                    None => page::SaveTarget::Config(opts.config.clone()),
+                },
                 log,
             )?),
             None => None,
