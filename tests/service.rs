@@ -388,3 +388,292 @@ fn save_under_the_units_command_line_writes_only_the_state_directory() {
         "{state}"
     );
 }
+
+/// How long a stop may take from the signal to the exit: a second, more under qemu-user
+/// (which emulates every instruction of the exit path too).
+fn stop_limit() -> Duration {
+    if std::env::var_os(common::RUNNER_ENV).is_some_and(|r| !r.is_empty()) {
+        Duration::from_secs(4)
+    } else {
+        Duration::from_secs(1)
+    }
+}
+
+fn signal(child: &Child, sig: &str) {
+    let pid = child.id().to_string();
+    assert!(Command::new("kill")
+        .args([&format!("-{sig}"), &pid])
+        .status()
+        .unwrap()
+        .success());
+}
+
+/// Waits for `child` to exit, at most `limit`; its exit code and how long it took.
+fn wait_exit(child: &mut Child, limit: Duration) -> (Option<i32>, Duration) {
+    let t = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return (s.code(), t.elapsed());
+        }
+        assert!(
+            t.elapsed() < limit,
+            "still running {limit:?} after the signal"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Runs `track` with --trace and --angles until the trace has been written past its
+/// first 64 KiB buffer, then sends `signals` (`gap` apart), and checks the stop: exit 0,
+/// both CSV files end with a whole line and hold the same frames, and (where serial
+/// ports work) the servo rig, held away from neutral, was sent to neutral last.
+///
+/// The servo case replays the committed 224x168 dump (40 frames of arms moving, the
+/// left elbow straight: about 2000 us) made long by zero frames after it, in which the
+/// markers are lost and the rig holds (hold_ms = 10 min) far from its neutral of 1000.
+fn stop_with(tag: &str, signals: &[&str], gap: Duration) {
+    let servo = common::socat_available() && common::serial_ports_work();
+    let dir = if servo {
+        let dir = common::temp_dir(tag);
+        let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/arms-224x168");
+        for f in ["config.toml", "calibration.toml", "left.yuv", "right.yuv"] {
+            std::fs::copy(data.join(f), dir.join(f)).unwrap();
+        }
+        for f in ["left.yuv", "right.yuv"] {
+            let file = std::fs::OpenOptions::new()
+                .write(true)
+                .open(dir.join(f))
+                .unwrap();
+            let len = file.metadata().unwrap().len();
+            file.set_len(len * 2000).unwrap();
+        }
+        dir
+    } else {
+        long_run(tag)
+    };
+    let (port, peer) = (dir.join("ssc32"), dir.join("peer"));
+    let _pty = servo.then(|| common::PtyPair::start(&port, &peer));
+    let reader = servo.then(|| {
+        let peer = peer.clone();
+        std::thread::spawn(move || {
+            let mut f = std::fs::File::open(peer).unwrap();
+            let mut all = Vec::new();
+            let mut buf = [0u8; 4096];
+            let (tx, rx) = std::sync::mpsc::channel();
+            std::thread::spawn(move || loop {
+                match std::io::Read::read(&mut f, &mut buf) {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => {
+                        if tx.send(buf[..n].to_vec()).is_err() {
+                            break;
+                        }
+                    }
+                }
+            });
+            let quiet = |started| Duration::from_secs(if started { 2 } else { 60 });
+            while let Ok(b) = rx.recv_timeout(quiet(!all.is_empty())) {
+                all.extend_from_slice(&b);
+            }
+            String::from_utf8_lossy(&all).into_owned()
+        })
+    });
+    if servo {
+        let p = dir.join("config.toml");
+        let text = std::fs::read_to_string(&p).unwrap();
+        std::fs::write(
+            &p,
+            text + &format!(
+                "[[output]]\nspec = \"serial:{}:ssc32\"\n\
+                 [[servo]]\njoint = \"l_elbow_flex\"\nchannel = 0\nangle_min = 90.0\n\
+                 angle_max = 0.0\npulse_min = 1000\npulse_max = 2000\nneutral = 1000\n\
+                 neutral_speed = 10000.0\nhold_ms = 600000\n",
+                port.display()
+            ),
+        )
+        .unwrap();
+    }
+    let (trace, angles) = (dir.join("trace.csv"), dir.join("angles.csv"));
+    let child = common::bin()
+        .arg("track")
+        .arg("--config")
+        .arg(dir.join("config.toml"))
+        .arg("--trace")
+        .arg(&trace)
+        .arg("--angles")
+        .arg(&angles)
+        .arg("--quiet")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut child = Killed(child);
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while std::fs::metadata(&trace).map_or(0, |m| m.len()) < 1 << 16 {
+        assert!(Instant::now() < deadline, "the trace never got past 64 KiB");
+        assert!(child.0.try_wait().unwrap().is_none(), "track ended early");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    for (i, sig) in signals.iter().enumerate() {
+        if i > 0 {
+            std::thread::sleep(gap);
+        }
+        signal(&child.0, sig);
+    }
+    let (code, took) = wait_exit(&mut child.0, Duration::from_secs(20));
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.0.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(code, Some(0), "{signals:?}: {err}");
+    let trace = std::fs::read_to_string(&trace).unwrap();
+    let angles = std::fs::read_to_string(&angles).unwrap();
+    assert!(trace.ends_with('\n'), "trace cut mid-line");
+    assert!(angles.ends_with('\n'), "angles cut mid-line");
+    let markers = if servo { 6 } else { 1 };
+    let trace_frames = (trace.lines().count() - 1) / markers;
+    let angle_rows = angles.lines().count() - 1;
+    assert!(angle_rows > 0, "angles.csv has no rows");
+    assert_eq!(trace_frames, angle_rows, "the files hold different frames");
+    eprintln!("{signals:?}: stopped in {took:?} after {angle_rows} frames");
+    if let Some(reader) = reader {
+        drop(child);
+        let sent = reader.join().unwrap();
+        let pulses: Vec<u16> = sent
+            .split('\r')
+            .filter_map(|c| c.strip_prefix("#0P")?.parse().ok())
+            .collect();
+        assert!(
+            pulses.iter().any(|&p| p > 1800),
+            "the rig was never away from neutral: {pulses:?}"
+        );
+        assert_eq!(
+            pulses.last(),
+            Some(&1000),
+            "not parked: {:?}",
+            &pulses[pulses.len().saturating_sub(5)..]
+        );
+    }
+}
+
+/// SIGHUP (an SSH session dropped) is a clean stop. (It killed the process with 129,
+/// trace.csv cut at 65536 bytes, angles.csv empty.)
+#[test]
+fn sighup_stops_cleanly() {
+    stop_with("sighup", &["HUP"], Duration::ZERO);
+}
+
+/// Two SIGTERMs 2 ms apart: still a clean stop. (The second exited at once with 1.)
+#[test]
+fn two_sigterms_stop_cleanly() {
+    stop_with("sigterm2", &["TERM", "TERM"], Duration::from_millis(2));
+}
+
+/// A tiny run that ends after 3 frames, with the setup page held up for a minute.
+fn short_run(tag: &str) -> common::TestDir {
+    let dir = common::temp_dir(tag);
+    common::write_tiny_run(&dir);
+    let frame: Vec<u8> = [128u8, 128, 128, 128].repeat(16 * 8 / 2);
+    std::fs::write(dir.join("left.yuv"), frame.repeat(3)).unwrap();
+    std::fs::write(dir.join("right.yuv"), frame.repeat(3)).unwrap();
+    dir
+}
+
+/// SIGTERM while the page is held up after the last frame (`--http-hold 60`) stops
+/// within a second. (It took 58 s: the hold did not look at the stop flag.)
+#[test]
+fn sigterm_during_the_page_hold_stops_within_a_second() {
+    use std::io::{BufRead, BufReader, Read, Write};
+    let dir = short_run("hold");
+    let child = common::bin()
+        .arg("track")
+        .arg("--config")
+        .arg(dir.join("config.toml"))
+        .args(["--quiet", "--http", "127.0.0.1:0", "--http-hold", "60"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut child = Killed(child);
+    let mut lines = BufReader::new(child.0.stderr.take().unwrap()).lines();
+    let addr: std::net::SocketAddr = loop {
+        let line = lines.next().expect("no page address").unwrap();
+        if let Some((_, a)) = line.split_once("setup page: http://") {
+            break a.trim_end_matches('/').parse().unwrap();
+        }
+    };
+    std::thread::spawn(move || for _ in lines {});
+    // Wait for the hold: the state says the run ended.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        write!(s, "GET /state.json HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
+        let mut out = String::new();
+        let _ = s.read_to_string(&mut out);
+        if out.contains("\"ended\":true") {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the run never ended: {out}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    signal(&child.0, "TERM");
+    let (code, took) = wait_exit(&mut child.0, stop_limit());
+    assert_eq!(code, Some(0));
+    eprintln!("stopped {took:?} after SIGTERM during the hold");
+}
+
+fn mkfifo(p: &Path) {
+    assert!(Command::new("mkfifo").arg(p).status().unwrap().success());
+}
+
+/// A FIFO as a dump is refused at once with one line naming it. (The open blocked,
+/// waiting for a writer, deaf to SIGTERM.)
+#[test]
+fn a_fifo_dump_is_refused_at_once() {
+    let dir = short_run("fifo-dump");
+    std::fs::remove_file(dir.join("left.yuv")).unwrap();
+    mkfifo(&dir.join("left.yuv"));
+    let mut child = Killed(
+        common::bin()
+            .arg("track")
+            .arg("--config")
+            .arg(dir.join("config.toml"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    // Start-up (under qemu-user: emulated) plus the answer.
+    let (code, _) = wait_exit(&mut child.0, Duration::from_secs(30));
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.0.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(code, Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("left.yuv: is not a regular file (a FIFO"),
+        "{err}"
+    );
+}
+
+/// SIGTERM while the config is being read from a FIFO nobody writes (blocked in the
+/// kernel, where no stop flag is looked at): the process exits at once, status 0.
+#[test]
+fn sigterm_while_blocked_opening_the_config_stops_at_once() {
+    let dir = short_run("fifo-config");
+    let fifo = dir.join("fifo.toml");
+    mkfifo(&fifo);
+    let mut child = Killed(
+        common::bin()
+            .arg("track")
+            .arg("--config")
+            .arg(&fifo)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    // Give it time to start and block in open() (longer under qemu-user).
+    std::thread::sleep(stop_limit());
+    assert!(child.0.try_wait().unwrap().is_none(), "did not block");
+    signal(&child.0, "TERM");
+    let (code, took) = wait_exit(&mut child.0, stop_limit());
+    assert_eq!(code, Some(0));
+    eprintln!("stopped {took:?} after SIGTERM in open()");
+}

@@ -388,6 +388,9 @@ pub struct Outputs {
     /// One buffer big enough for any encoding, reused by every output.
     scratch: Box<[u8; vmc::MAX_BUNDLE_LEN]>,
     epoch: Instant,
+    /// The capture time of the last frame sent and when it was sent: [`Outputs::park`]
+    /// carries the servo rigs' clock on from there.
+    last_frame: Option<(u64, Instant)>,
 }
 
 impl Outputs {
@@ -443,6 +446,7 @@ impl Outputs {
             outputs,
             scratch: Box::new([0; vmc::MAX_BUNDLE_LEN]),
             epoch,
+            last_frame: None,
         })
     }
 
@@ -532,6 +536,7 @@ impl Outputs {
 
     /// Sends one frame to every output. Never blocks, never allocates.
     pub fn send(&mut self, frame: &PoseFrame) -> SendSummary {
+        self.last_frame = Some((frame.t_us, Instant::now()));
         let repr = Repr::from_frame(frame);
         let mut sum = SendSummary::default();
         let buf = &mut self.scratch[..];
@@ -583,10 +588,16 @@ impl Outputs {
     /// outputs get nothing. Returns whether every rig reached neutral. Blocks (sleeps) for up
     /// to `timeout`; dropping the outputs afterwards lets the writer threads write what is
     /// queued, then closes the ports.
+    ///
+    /// The rigs' clock goes on from the last frame's capture time by the wall-clock time
+    /// since it was sent: the frames' clock (a dump's, or the kernel's monotonic one for
+    /// cameras) is the one the rigs have run on, and a ramp needs time to move forward on
+    /// it. (Timing the park on another clock behind it left the rigs where they were.)
     pub fn park(&mut self, period: Duration, timeout: Duration) -> bool {
         let start = Instant::now();
+        let (base_us, base) = self.last_frame.unwrap_or((0, self.epoch));
         loop {
-            let t_us = self.epoch.elapsed().as_micros() as u64;
+            let t_us = base_us.saturating_add(base.elapsed().as_micros() as u64);
             let mut all = true;
             let buf = &mut self.scratch[..SLOT_BYTES];
             for o in self.outputs.iter_mut() {

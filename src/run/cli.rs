@@ -26,7 +26,8 @@ pub struct Cli {
 pub enum Command {
     /// Track every frame of the configured stereo recording; write 3D markers and angles.
     ///
-    /// SIGTERM or SIGINT stops it cleanly (servo rigs to neutral, files flushed, exit 0).
+    /// SIGTERM, SIGINT or SIGHUP stops it cleanly (servo rigs to neutral, files flushed,
+    /// exit 0).
     /// Under systemd (Type=notify) it reports READY=1, watchdog pings and status lines.
     Track {
         /// The run's config.toml.
@@ -259,9 +260,9 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                     allow_hosts: http_allow_hosts,
                 }),
             };
-            let stop = service::stop_on_signals()
-                .map_err(|e| Error::Setup(format!("cannot handle SIGTERM/SIGINT: {e}")))?;
-            let mut service = Service::from_env(stop);
+            let flags = service::stop_on_signals()
+                .map_err(|e| Error::Setup(format!("cannot handle SIGTERM/SIGINT/SIGHUP: {e}")))?;
+            let mut service = Service::from_signals(flags);
             let result = track_with(&opts, &mut LogLines::default(), &mut service);
             if let Err(e) = &result {
                 service.status(&format!("error: {e}"));

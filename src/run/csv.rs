@@ -7,6 +7,11 @@
 //! output links send ([`StereoFrame::output`]: smoothed, rounded to the packet's 0.01°). A field is empty
 //! where the value is unknown. Rows are formatted straight into a buffered writer; no
 //! allocation per row. The path `-` is standard output.
+//!
+//! A frame's rows are formatted into a preallocated row buffer first and handed to the
+//! buffered writer in one piece, so the file only ever receives whole rows: whatever ends
+//! the process, even SIGKILL, the file ends with a complete line (what was still buffered
+//! is lost then; every clean stop flushes it).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -24,7 +29,12 @@ pub const TRACE_HEADER: &str = "frame,marker,left_u,left_v,right_u,right_v,x,y,z
 pub struct CsvFile {
     path: PathBuf,
     out: BufWriter<Box<dyn Write + Send>>,
+    /// One frame's rows, formatted before they go to `out` whole.
+    row: Vec<u8>,
 }
+
+/// The row buffer's preallocated size: 16 markers' trace rows take about 2.5 kB.
+const ROW_CAPACITY: usize = 8192;
 
 /// Whether `path` means standard output (`-`, as for most command-line tools).
 pub fn is_stdout(path: &Path) -> bool {
@@ -46,6 +56,7 @@ impl CsvFile {
         let mut f = CsvFile {
             path: path.to_path_buf(),
             out: BufWriter::with_capacity(1 << 16, file),
+            row: Vec::with_capacity(ROW_CAPACITY),
         };
         writeln!(f.out, "{header}").map_err(err)?;
         Ok(f)
@@ -62,6 +73,16 @@ impl CsvFile {
     pub fn flush(&mut self) -> Result<(), Error> {
         self.out.flush().map_err(|e| self.err(e))
     }
+
+    /// Formats one frame's rows with `rows` into the row buffer, then writes them whole.
+    fn write_rows(
+        &mut self,
+        rows: impl FnOnce(&mut Vec<u8>) -> std::io::Result<()>,
+    ) -> Result<(), Error> {
+        self.row.clear();
+        let res = rows(&mut self.row).and_then(|()| self.out.write_all(&self.row));
+        res.map_err(|e| self.err(e))
+    }
 }
 
 fn opt(out: &mut impl Write, v: Option<f64>, decimals: usize) -> std::io::Result<()> {
@@ -73,21 +94,20 @@ fn opt(out: &mut impl Write, v: Option<f64>, decimals: usize) -> std::io::Result
 
 /// Writes one frame's rows to TRACE.csv.
 pub fn write_trace(f: &mut CsvFile, names: &[String], frame: &StereoFrame) -> Result<(), Error> {
-    let res = (|| -> std::io::Result<()> {
+    f.write_rows(|out| {
         for (name, m) in names.iter().zip(&frame.markers) {
-            write!(f.out, "{},{}", frame.meta.seq, name)?;
+            write!(out, "{},{}", frame.meta.seq, name)?;
             for view in [&m.left, &m.right] {
-                opt(&mut f.out, view.position.map(|p| p.u()), 4)?;
-                opt(&mut f.out, view.position.map(|p| p.v()), 4)?;
+                opt(out, view.position.map(|p| p.u()), 4)?;
+                opt(out, view.position.map(|p| p.v()), 4)?;
             }
-            opt(&mut f.out, m.world.map(|w| w.x), 5)?;
-            opt(&mut f.out, m.world.map(|w| w.y), 5)?;
-            opt(&mut f.out, m.world.map(|w| w.z), 5)?;
-            f.out.write_all(b"\n")?;
+            opt(out, m.world.map(|w| w.x), 5)?;
+            opt(out, m.world.map(|w| w.y), 5)?;
+            opt(out, m.world.map(|w| w.z), 5)?;
+            out.write_all(b"\n")?;
         }
         Ok(())
-    })();
-    res.map_err(|e| f.err(e))
+    })
 }
 
 /// ANGLES.csv's header.
@@ -102,12 +122,11 @@ pub fn angles_header() -> String {
 
 /// Writes one frame's row to ANGLES.csv.
 pub fn write_angles(f: &mut CsvFile, frame: &StereoFrame) -> Result<(), Error> {
-    let res = (|| -> std::io::Result<()> {
-        write!(f.out, "{}", frame.meta.seq)?;
+    f.write_rows(|out| {
+        write!(out, "{}", frame.meta.seq)?;
         for a in frame.output.0 {
-            opt(&mut f.out, a, 2)?;
+            opt(out, a, 2)?;
         }
-        f.out.write_all(b"\n")
-    })();
-    res.map_err(|e| f.err(e))
+        out.write_all(b"\n")
+    })
 }

@@ -416,11 +416,18 @@ impl PageTap {
     }
 
     /// After the last frame: keeps serving for `hold` (answering `/save`; a `/color` gets
-    /// an error, there is no frame to sample), with the state marked ended.
-    pub fn hold(&mut self, pipeline: &mut Pipeline, counts: RunCounts, hold: Duration) {
+    /// an error, there is no frame to sample), with the state marked ended; returns
+    /// within 20 ms of `stop` being set.
+    pub fn hold(
+        &mut self,
+        pipeline: &mut Pipeline,
+        counts: RunCounts,
+        hold: Duration,
+        stop: &AtomicBool,
+    ) {
         self.ended = true;
         let end = Instant::now() + hold;
-        loop {
+        while !stop.load(Ordering::Relaxed) {
             while let Ok(cmd) = self.commands.try_recv() {
                 self.apply::<&[u8]>(cmd, None);
             }

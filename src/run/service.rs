@@ -4,11 +4,18 @@
 //! The `track` loop calls [`Service::frame`] once per stereo frame and stops when
 //! [`Service::stop_requested`] says so; nothing here touches the pipeline.
 //!
-//! - **Stop**: [`stop_on_signals`] turns SIGTERM (systemd's stop) and SIGINT (Ctrl-C) into
-//!   an [`AtomicBool`]. The loop finishes the frame it is on, sends the servo rigs to
-//!   neutral, flushes the CSV files and closes the outputs, then exits 0. A second signal
-//!   while that runs exits at once with status 1 (a stuck stop can still be killed with
-//!   Ctrl-C twice).
+//! - **Stop**: [`stop_on_signals`] turns SIGTERM (systemd's stop), SIGINT (Ctrl-C) and
+//!   SIGHUP (the terminal or SSH session went away) into an [`AtomicBool`]. The loop
+//!   finishes the frame it is on, sends the servo rigs to neutral, flushes the CSV files and
+//!   closes the outputs, then exits 0. Every state that waits checks the flag at least
+//!   every 20 ms (the page's `--http-hold`, waiting for a device that is not there yet), so
+//!   a stop begins within a second; only the servo rigs' ramp to neutral takes longer (at
+//!   most [`crate::run::track::PARK_TIMEOUT`]). More signals while that runs change
+//!   nothing: the stop always parks the rigs and flushes the files (SIGKILL still kills
+//!   at once; the CSV files then still end with a whole line, see [`super::csv`]).
+//!   While the config, calibration and sources are being opened (nothing written, nothing
+//!   sent yet), a signal exits at once with status 0: an `open` of a FIFO, say, can block
+//!   where no flag is looked at.
 //! - **sd_notify** (`sd_notify(3)`): when `$NOTIFY_SOCKET` is set (systemd sets it for
 //!   `Type=notify`), each state change is one datagram on that unix socket: `READY=1` once
 //!   the sources and outputs are open and the first frame is tracked, `WATCHDOG=1` from the
@@ -33,17 +40,30 @@ use std::time::{Duration, Instant};
 /// How often a `STATUS=` line with the frame rate is sent.
 pub const STATUS_EVERY: Duration = Duration::from_secs(5);
 
-/// Registers SIGTERM and SIGINT: the first sets the returned flag, a second one exits the
-/// process with status 1.
-pub fn stop_on_signals() -> io::Result<Arc<AtomicBool>> {
-    use signal_hook::consts::{SIGINT, SIGTERM};
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [SIGTERM, SIGINT] {
-        // Order matters: the conditional shutdown sees the flag before this signal sets it.
-        signal_hook::flag::register_conditional_shutdown(sig, 1, Arc::clone(&stop))?;
-        signal_hook::flag::register(sig, Arc::clone(&stop))?;
+/// The flags [`stop_on_signals`] sets and reads.
+#[derive(Clone, Debug)]
+pub struct StopFlags {
+    /// Set by SIGTERM, SIGINT and SIGHUP.
+    pub stop: Arc<AtomicBool>,
+    /// While set, those signals exit the process at once (status 0): set until
+    /// [`Service::loaded`].
+    pub loading: Arc<AtomicBool>,
+}
+
+/// Registers SIGTERM, SIGINT and SIGHUP: each sets the stop flag, or, while `loading` is
+/// set, exits the process at once with status 0 (see the module docs).
+pub fn stop_on_signals() -> io::Result<StopFlags> {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let flags = StopFlags {
+        stop: Arc::new(AtomicBool::new(false)),
+        loading: Arc::new(AtomicBool::new(true)),
+    };
+    for sig in [SIGTERM, SIGINT, SIGHUP] {
+        // Order matters: the conditional shutdown runs first and sees `loading`.
+        signal_hook::flag::register_conditional_shutdown(sig, 0, Arc::clone(&flags.loading))?;
+        signal_hook::flag::register(sig, Arc::clone(&flags.stop))?;
     }
-    Ok(stop)
+    Ok(flags)
 }
 
 /// The service manager's notification socket (`$NOTIFY_SOCKET`).
@@ -101,6 +121,7 @@ pub fn watchdog_interval(usec: Option<&str>, pid: Option<&str>) -> Option<Durati
 pub struct Service {
     notify: Option<Notifier>,
     stop: Arc<AtomicBool>,
+    loading: Option<Arc<AtomicBool>>,
     watchdog: Option<Duration>,
     last_ping: Option<Instant>,
     ready: bool,
@@ -124,6 +145,7 @@ impl Service {
         Service {
             notify,
             stop,
+            loading: None,
             watchdog,
             last_ping: None,
             ready: false,
@@ -151,6 +173,21 @@ impl Service {
             log::debug!("watchdog: pinging every {} ms", w.as_millis());
         }
         Service::new(notify, watchdog, stop)
+    }
+
+    /// From systemd's environment and the flags of [`stop_on_signals`].
+    pub fn from_signals(flags: StopFlags) -> Service {
+        let mut s = Service::from_env(flags.stop);
+        s.loading = Some(flags.loading);
+        s
+    }
+
+    /// The config, calibration and sources are open: from now on a signal asks for a
+    /// clean stop instead of exiting at once.
+    pub fn loaded(&mut self) {
+        if let Some(l) = &self.loading {
+            l.store(false, Ordering::Relaxed);
+        }
     }
 
     /// Whether a stop was asked for (a signal): the loop ends after this frame.

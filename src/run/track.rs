@@ -356,12 +356,23 @@ pub const PARK_TIMEOUT: Duration = Duration::from_secs(10);
 impl Run {
     /// Loads everything and creates the output files. Warnings go to `log`.
     pub fn start(opts: &TrackOptions, log: &mut dyn Write) -> Result<Run, Error> {
+        Run::start_with(opts, log, &mut Service::inert())
+    }
+
+    /// [`Run::start`], telling `service` once the config, calibration and sources are
+    /// loaded ([`Service::loaded`]); until then a stop signal exits at once.
+    pub fn start_with(
+        opts: &TrackOptions,
+        log: &mut dyn Write,
+        service: &mut Service,
+    ) -> Result<Run, Error> {
         let Setup {
             mut config,
             calibration,
             source,
             warnings,
         } = setup(&opts.config)?;
+        service.loaded();
         if let Some(c) = &opts.colors {
             config.apply_colors(c)?;
         }
@@ -566,15 +577,16 @@ impl Run {
         self.page.as_ref().map(|p| p.addr())
     }
 
-    /// With `--http`: keeps the page up for the hold time after the last frame.
-    fn hold_page(&mut self) {
+    /// With `--http`: keeps the page up for the hold time after the last frame, or until
+    /// `stop` is set.
+    fn hold_page(&mut self, stop: &AtomicBool) {
         if let Some(p) = self.page.as_mut() {
             let counts = RunCounts {
                 frame: self.summary.frames.saturating_sub(1),
                 packets: self.summary.packets,
             };
             let t = Instant::now();
-            p.hold(&mut self.pipeline, counts, self.hold);
+            p.hold(&mut self.pipeline, counts, self.hold, stop);
             self.held = t.elapsed();
         }
     }
@@ -620,18 +632,18 @@ pub fn track_until(
             }
         }
     }
-    end_run(run, result, stop.load(Ordering::Relaxed), log)
+    end_run(run, result, stop, log)
 }
 
 /// [`track`], telling `service` about every frame (sd_notify watchdog and status) and
-/// stopping when it asks (SIGTERM/SIGINT). However the loop ends, the servo rigs are sent
+/// stopping when it asks (SIGTERM/SIGINT/SIGHUP). However the loop ends, the servo rigs are sent
 /// to neutral and the files flushed.
 pub fn track_with(
     opts: &TrackOptions,
     log: &mut dyn Write,
     service: &mut Service,
 ) -> Result<TrackSummary, Error> {
-    let mut run = Run::start(opts, log)?;
+    let mut run = Run::start_with(opts, log, service)?;
     let limit = opts.max_frames.unwrap_or(u64::MAX);
     let mut result = Ok(());
     while run.summary.frames < limit && !service.stop_requested() {
@@ -649,8 +661,8 @@ pub fn track_with(
         (Err(_), false) => "error",
         (Ok(()), false) => "end of input",
     });
-    let stopped = service.stop_requested();
-    end_run(run, result, stopped, log)
+    let stop = service.stop_flag().clone();
+    end_run(run, result, &stop, log)
 }
 
 /// The clean end of a run: servo rigs to neutral, files flushed (also after an error),
@@ -658,7 +670,7 @@ pub fn track_with(
 fn end_run(
     mut run: Run,
     result: Result<(), Error>,
-    stopped: bool,
+    stop: &AtomicBool,
     log: &mut dyn Write,
 ) -> Result<TrackSummary, Error> {
     if !run.park() {
@@ -670,9 +682,10 @@ fn end_run(
     let flushed = run.flush();
     result?;
     flushed?;
-    // With --http, keep the page up a while after the last frame (not after a signal).
-    if !stopped {
-        run.hold_page();
+    // With --http, keep the page up a while after the last frame (not after a signal,
+    // and a signal during the hold ends it).
+    if !stop.load(Ordering::Relaxed) {
+        run.hold_page(stop);
     }
     run.finish()
 }

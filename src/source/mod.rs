@@ -309,12 +309,28 @@ impl DumpSource {
             path: path.to_path_buf(),
             error,
         };
-        let file = File::open(path).map_err(io)?;
+        // O_NONBLOCK: opening a FIFO waits for a writer (for ever, deaf to a stop); with it
+        // the open returns at once and the FIFO is refused below. Regular files ignore it.
+        let file = {
+            use std::os::unix::fs::OpenOptionsExt as _;
+            std::fs::OpenOptions::new()
+                .read(true)
+                .custom_flags(libc::O_NONBLOCK)
+                .open(path)
+                .map_err(io)?
+        };
         let meta = file.metadata().map_err(io)?;
         if meta.is_dir() {
             return Err(SourceError::Unsupported {
                 path: path.to_path_buf(),
                 why: "is a directory, not a yuyv422 dump",
+            });
+        }
+        if !meta.is_file() {
+            return Err(SourceError::Unsupported {
+                path: path.to_path_buf(),
+                why: "is not a regular file (a FIFO or a device): a dump is read by its size; \
+                      cameras are given as /dev/video* or /dev/v4l/... paths",
             });
         }
         let len = meta.len();
