@@ -1,7 +1,8 @@
 //! The `marker-mocap` command: parse arguments, call the library, log one error line.
 //!
-//! Exit status: 0 done (or stopped by SIGTERM/SIGINT/SIGHUP), 2 an error (a bad config, a missing
-//! file, a device that cannot be opened): the systemd unit does not restart on 2
+//! Exit status: 0 done (or stopped by SIGTERM/SIGINT/SIGHUP), 2 an error (a bad config, a
+//! missing file, a device that is there but cannot be used; one that is not there yet is
+//! waited for): the systemd unit does not restart on 2
 //! (`RestartPreventExitStatus=2`), so a config error shows in the journal instead of
 //! hiding in a restart loop.
 

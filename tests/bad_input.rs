@@ -290,10 +290,8 @@ fn output_errors_name_the_flag_or_the_table() {
     for (args, want) in [
         (&["--out", "bogus:1"][..], "--out bogus:1"),
         (&["--out", "udp:localhost"][..], "missing ':PORT'"),
-        (
-            &["--out", "serial:/nonexistent/tty"][..],
-            "/nonexistent/tty",
-        ),
+        // A port that is there but is not a tty refuses: an error at start.
+        (&["--out", "serial:/dev/null"][..], "/dev/null"),
     ] {
         let (code, err) = run(args);
         assert_ne!(code, 0, "{args:?}");
@@ -303,6 +301,21 @@ fn output_errors_name_the_flag_or_the_table() {
             "{args:?}: {err}"
         );
     }
+    // A port that is not there (yet) is waited for, not an error: the run goes on, with
+    // one warning naming it.
+    let (code, err) = run(&["--out", "serial:/nonexistent/tty"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("/nonexistent/tty is not there yet; waiting for it"),
+        "{err}"
+    );
+    // So is a host name that does not resolve (yet): `.invalid` never does (RFC 6761).
+    let (code, err) = run(&["--out", "udp:mocap-late.invalid:9"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("mocap-late.invalid: cannot resolve it yet"),
+        "{err}"
+    );
     replace(
         &dir,
         "config.toml",

@@ -677,3 +677,100 @@ fn sigterm_while_blocked_opening_the_config_stops_at_once() {
     assert_eq!(code, Some(0));
     eprintln!("stopped {took:?} after SIGTERM in open()");
 }
+
+/// A USB-serial adapter that enumerates after the service started: `track` starts with
+/// the port's path not there, says so (a warning, and `STATUS=... waiting for output[0]`),
+/// runs its other output meanwhile (UDP packets arrive), and once the port appears three
+/// seconds later, valid native packets arrive on it and the status drops the wait. (Every
+/// such error used to exit 2, which the unit does not restart: the rig failed for good.)
+#[test]
+fn a_serial_port_that_appears_late_gets_packets() {
+    use marker_mocap::link::cobs::FrameDecoder;
+    use marker_mocap::link::native::Packet;
+    if !common::socat_available() || !common::serial_ports_work() {
+        return;
+    }
+    let dir = long_run("late-serial");
+    let (port, peer) = (dir.join("late-tty"), dir.join("peer"));
+    let notify = dir.join("notify.sock");
+    let sock = UnixDatagram::bind(&notify).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let udp = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    udp.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    let started = Instant::now();
+    let child = common::bin()
+        .arg("track")
+        .arg("--config")
+        .arg(dir.join("config.toml"))
+        .arg("--out")
+        .arg(format!("serial:{}", port.display()))
+        .arg("--out")
+        .arg(format!("udp:{}", udp.local_addr().unwrap()))
+        .arg("--quiet")
+        .env("NOTIFY_SOCKET", &notify)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut child = Killed(child);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut got = Vec::new();
+    recv_until(&sock, deadline, "waiting for output[0] (serial:", &mut got);
+    // The other output runs meanwhile.
+    let mut buf = [0u8; 64];
+    let n = udp.recv(&mut buf).unwrap();
+    assert!(Packet::new_checked(&buf[..n]).is_ok(), "UDP packet");
+    assert!(!port.exists());
+    std::thread::sleep(Duration::from_secs(3).saturating_sub(started.elapsed()));
+    let _pty = common::PtyPair::start(&port, &peer);
+    let mut f = std::fs::File::open(&peer).unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut b = [0u8; 4096];
+        while let Ok(n) = std::io::Read::read(&mut f, &mut b) {
+            if n == 0 || tx.send(b[..n].to_vec()).is_err() {
+                break;
+            }
+        }
+    });
+    let mut dec = FrameDecoder::<64>::new();
+    let mut packets = 0;
+    while packets < 5 {
+        let bytes = rx
+            .recv_timeout(Duration::from_secs(10))
+            .expect("no packets on the port after it appeared");
+        for b in bytes {
+            if let Some(Ok(frame)) = dec.push(b) {
+                if !frame.is_empty() && Packet::new_checked(frame).is_ok() {
+                    packets += 1;
+                }
+            }
+        }
+    }
+    let appeared = started.elapsed();
+    recv_until(&sock, deadline, "STATUS=tracking", &mut Vec::new());
+    got.clear();
+    // The status no longer says it waits.
+    loop {
+        assert!(Instant::now() < deadline, "still waiting: {got:?}");
+        let mut b = [0u8; 512];
+        if let Ok(n) = sock.recv(&mut b) {
+            let m = String::from_utf8_lossy(&b[..n]).into_owned();
+            if m.starts_with("STATUS=tracking") && !m.contains("waiting") {
+                break;
+            }
+            got.push(m);
+        }
+    }
+    signal(&child.0, "TERM");
+    let (code, _) = wait_exit(&mut child.0, Duration::from_secs(20));
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.0.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        err.contains("late-tty is not there yet; waiting for it"),
+        "{err}"
+    );
+    eprintln!("packets on the late port {appeared:?} after the start");
+}

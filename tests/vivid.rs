@@ -34,13 +34,14 @@ const FPS: u32 = 25;
 const BENCH_FRAMES: u64 = 250;
 
 /// Every check the guest runs, in order; the host wants each one `ok`.
-const CHECKS: [&str; 8] = [
+const CHECKS: [&str; 9] = [
     "devices",
     "open",
     "refused",
     "stream",
     "pair",
     "recovery",
+    "late",
     "track-udp-sigterm",
     "bench",
 ];
@@ -221,6 +222,7 @@ fn guest() {
             "stream" => check_stream(),
             "pair" => check_pair(),
             "recovery" => check_recovery(),
+            "late" => check_late(),
             "track-udp-sigterm" => check_track(),
             "bench" => check_bench(),
             _ => Err("unknown check".into()),
@@ -479,6 +481,36 @@ fn check_recovery() -> Check {
         one[2],
         gone.iter().sum::<u64>(),
         gone[3]
+    ))
+}
+
+/// A camera whose node is not there when the pair opens (a USB camera that enumerates
+/// after the service started): the open succeeds with a warning, the left camera's frames
+/// go on alone, and once the right camera's name appears (1 s later, as udev would make
+/// the link) full pairs follow.
+fn check_late() -> Check {
+    let late = PathBuf::from("/dev/mocap-late");
+    let _ = std::fs::remove_file(&late);
+    let mut opts = live_opts(FPS);
+    opts.right.path = late.clone();
+    let mut p = LivePair::open(&opts).map_err(e2s)?;
+    let warned = p.warnings().iter().any(|w| w.contains("not there yet"));
+    let alone = pairs_until(&mut p, Duration::from_secs(1), |_| false)?;
+    let target = std::fs::read_link(by_path(1)).map_err(e2s)?;
+    std::os::unix::fs::symlink(Path::new("v4l/by-path").join(target), &late).map_err(e2s)?;
+    let t = Instant::now();
+    let back = pairs_until(&mut p, Duration::from_secs(10), |n| n[0] >= 10)?;
+    let took = t.elapsed().as_secs_f64();
+    let _ = std::fs::remove_file(&late);
+    let st = p.stats();
+    if !warned || alone[2] == 0 || alone[0] > 0 || back[0] < 10 || !st.cameras[1].up {
+        return Err(format!(
+            "warned {warned}, before: {alone:?}, after: {back:?}; {st}"
+        ));
+    }
+    Ok(format!(
+        "{} pairs alone while it was not there, full pairs {took:.1} s after it appeared; {st}",
+        alone[2]
     ))
 }
 

@@ -318,7 +318,8 @@ pub struct OutputStats {
     /// UDP: datagrams sent. Serial: frames written to the port.
     pub sent: u64,
     /// Frames dropped without an error: socket buffer full, queue full (newest replaced the
-    /// oldest), or dequeued while the port was being reopened.
+    /// oldest), dequeued while the port was being reopened (or was not there yet), or sent
+    /// before the host name resolved.
     pub dropped: u64,
     /// Refused datagrams, failed writes, failed reopen attempts.
     pub errors: u64,
@@ -432,6 +433,18 @@ impl Outputs {
                         .unwrap_or(WRITE_TIMEOUT);
                     let sink = SerialSink::open(path, *baud, timeout, preamble, epoch)
                         .map_err(|e| format!("{at} ({spec}): {e}"))?;
+                    if !sink
+                        .stats()
+                        .online
+                        .load(std::sync::atomic::Ordering::Relaxed)
+                    {
+                        log::warn!(
+                            "{at} ({spec}): {} is not there yet; waiting for it (retrying up \
+                             to every {} s) while the other outputs run",
+                            path.display(),
+                            super::serial::BACKOFF_MAX.as_secs()
+                        );
+                    }
                     Sink::Serial(sink, Box::new(enc))
                 }
             };
@@ -568,7 +581,7 @@ impl Outputs {
                     o.stats.sent += 1;
                     sum.sent += 1;
                 }
-                Some(Sent::Dropped) => {
+                Some(Sent::Dropped | Sent::Unresolved) => {
                     o.stats.dropped += 1;
                     sum.dropped += 1;
                 }
@@ -633,6 +646,25 @@ impl Outputs {
                 return false;
             }
             std::thread::sleep(period);
+        }
+    }
+
+    /// How many outputs wait for their device or host (a serial port not there or being
+    /// reopened, a host name not resolved yet). Cheap: one atomic load per output.
+    pub fn waiting_count(&self) -> usize {
+        (0..self.outputs.len())
+            .filter(|&i| self.is_waiting(i))
+            .count()
+    }
+
+    /// Whether output `i` waits for its device or host.
+    pub fn is_waiting(&self, i: usize) -> bool {
+        match self.outputs.get(i).map(|o| &o.sink) {
+            Some(Sink::Udp(u) | Sink::Vmc(u)) => !u.is_resolved(),
+            Some(Sink::Serial(s, _)) => {
+                !s.stats().online.load(std::sync::atomic::Ordering::Relaxed)
+            }
+            None => false,
         }
     }
 

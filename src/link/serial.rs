@@ -1,7 +1,10 @@
 //! The serial sink: the port, a writer thread, and a [`LatestQueue`] between them.
 //!
-//! The port is opened once (with a write timeout) when the sink is built, so a wrong path is
-//! an error at start-up. After that, a write that fails (the USB adapter was unplugged, the
+//! The port is opened once (with a write timeout) when the sink is built, so a port that is
+//! there but refuses (no permission, not a tty) is an error at start-up. A port that is not
+//! there at all ([`is_absent`]: a USB adapter that enumerates a few seconds after boot)
+//! is not: the sink starts closed and the writer thread opens it when it appears, with the
+//! backoff below, counting the frames meanwhile as lost. After that, a write that fails (the USB adapter was unplugged, the
 //! pty's other end closed) drops the port; the thread reopens it with exponential backoff
 //! ([`BACKOFF_MIN`] doubling to [`BACKOFF_MAX`]) while frames keep arriving and are counted as
 //! lost. Dropping the sink stops and joins the thread.
@@ -35,7 +38,7 @@
 use std::io::Write;
 use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -74,6 +77,15 @@ pub struct SerialStats {
     pub last_written_seq: AtomicU64,
     /// When it was written, ns on the sink's clock.
     pub last_written_ns: AtomicU64,
+    /// The port is open (false while it is being reopened, or not there yet).
+    pub online: AtomicBool,
+}
+
+/// Whether opening a port failed because it is not there (`ENOENT`, `ENODEV`, `ENXIO`):
+/// worth waiting for, unlike a port that refuses.
+pub fn is_absent(e: &serialport::Error) -> bool {
+    e.kind() == serialport::ErrorKind::Io(std::io::ErrorKind::NotFound)
+        || e.description.contains("No such device")
 }
 
 /// A serial port that could not be opened.
@@ -179,7 +191,8 @@ pub struct SerialSink {
 impl SerialSink {
     /// Opens `path` and starts the writer. `preamble` is written after every (re)open, before
     /// the first frame (the native link writes a lone 0x00 so a receiver drops any partial
-    /// frame). `epoch` is the clock zero for `queued_ns` and the stats.
+    /// frame). `epoch` is the clock zero for `queued_ns` and the stats. A port that is not
+    /// there ([`is_absent`]) gives a sink whose writer waits for it (see the module docs).
     pub fn open(
         path: &Path,
         baud: u32,
@@ -187,11 +200,17 @@ impl SerialSink {
         preamble: &'static [u8],
         epoch: Instant,
     ) -> Result<SerialSink, OpenError> {
-        let port = open_sink_port(path, baud, write_timeout, preamble)?;
+        let port = match open_sink_port(path, baud, write_timeout, preamble) {
+            Ok(p) => Some(p),
+            Err(e) if is_absent(&e.error) => None,
+            Err(e) => return Err(e),
+        };
+        let stats = SerialStats::default();
+        stats.online.store(port.is_some(), Ordering::Relaxed);
         let shared = Arc::new(Shared {
             queue: LatestQueue::new(),
-            port: Mutex::new(Some(port)),
-            stats: SerialStats::default(),
+            port: Mutex::new(port),
+            stats,
             epoch,
         });
         let w = Writer {
@@ -371,7 +390,7 @@ impl Writer {
         let mut backoff = BACKOFF_MIN;
         let mut next_try = Instant::now();
         // Only this thread opens or closes the port, so it knows without the lock.
-        let mut online = true;
+        let mut online = sh.stats.online.load(Ordering::Relaxed);
         loop {
             let waiting = sh.queue.wait(Duration::from_millis(20));
             if online && waiting == Pop::Empty {
@@ -388,6 +407,7 @@ impl Writer {
                     Ok(p) => {
                         *port = Some(p);
                         online = true;
+                        sh.stats.online.store(true, Ordering::Relaxed);
                         backoff = BACKOFF_MIN;
                         sh.stats.reopens.fetch_add(1, Ordering::Relaxed);
                     }
@@ -428,6 +448,7 @@ impl Writer {
                     sh.stats.errors.fetch_add(1, Ordering::Relaxed);
                     *port = None;
                     online = false;
+                    sh.stats.online.store(false, Ordering::Relaxed);
                     next_try = Instant::now() + backoff;
                 }
             }

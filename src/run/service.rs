@@ -128,6 +128,8 @@ pub struct Service {
     status_at: Option<(Instant, u64)>,
     /// Reused for STATUS lines: no allocation per line once it has grown.
     line: String,
+    /// What the run waits for (a device or host not there yet), added to STATUS lines.
+    waiting: String,
 }
 
 impl Service {
@@ -151,6 +153,7 @@ impl Service {
             ready: false,
             status_at: None,
             line: String::with_capacity(128),
+            waiting: String::new(),
         }
     }
 
@@ -213,6 +216,32 @@ impl Service {
         }
     }
 
+    /// What the run waits for (`""`: nothing): a device or host absent at start or gone,
+    /// e.g. `output[0] (serial:/dev/ttyUSB0@115200:native)`. Sent at once as
+    /// `STATUS=tracking; waiting for ...` and kept in the status lines that follow.
+    pub fn waiting(&mut self, what: &str) {
+        self.waiting.clear();
+        self.waiting.push_str(what);
+        if !what.is_empty() {
+            log::warn!("waiting for {what}");
+        }
+        if self.ready {
+            self.line.clear();
+            self.line.push_str("STATUS=tracking");
+            self.push_waiting();
+            if let Some(n) = &self.notify {
+                let _ = n.send(&self.line);
+            }
+        }
+    }
+
+    fn push_waiting(&mut self) {
+        if !self.waiting.is_empty() {
+            self.line.push_str("; waiting for ");
+            self.line.push_str(&self.waiting);
+        }
+    }
+
     /// Call once per stereo frame, after it is processed, with the frame count so far.
     /// Sends `READY=1` the first time, then watchdog pings and status lines when due.
     pub fn frame(&mut self, now: Instant, frames: u64) {
@@ -220,7 +249,12 @@ impl Service {
             self.ready = true;
             self.last_ping = Some(now);
             self.status_at = Some((now, frames));
-            self.send("READY=1\nSTATUS=tracking");
+            self.line.clear();
+            self.line.push_str("READY=1\nSTATUS=tracking");
+            self.push_waiting();
+            if let Some(n) = &self.notify {
+                let _ = n.send(&self.line);
+            }
             return;
         }
         if let Some(every) = self.watchdog {
@@ -241,6 +275,7 @@ impl Service {
                     self.line,
                     "STATUS=tracking: {fps:.1} fps, {frames} stereo frames"
                 );
+                self.push_waiting();
                 if let Some(n) = &self.notify {
                     let _ = n.send(&self.line);
                 }

@@ -596,6 +596,45 @@ impl Run {
         self.source.live()
     }
 
+    /// What the run waits for, as bits: output `i` (bit `i`) whose serial port is not
+    /// there or whose host has not resolved, and the left (bit 8) and right (bit 9) live
+    /// camera while down. Cheap enough for every frame (an atomic per output, the live
+    /// counters' lock).
+    pub fn waiting_bits(&self) -> u32 {
+        let mut bits = 0;
+        for i in 0..self.outputs.len() {
+            if self.outputs.is_waiting(i) {
+                bits |= 1 << i;
+            }
+        }
+        if let Some(l) = self.source.live() {
+            for (k, c) in l.cameras.iter().enumerate() {
+                if !c.up {
+                    bits |= 1 << (8 + k);
+                }
+            }
+        }
+        bits
+    }
+
+    /// [`Run::waiting_bits`] in words: `output[0] (serial:/dev/ttyUSB0@115200:native),
+    /// left camera` (empty when nothing is waited for).
+    pub fn waiting_text(&self, bits: u32) -> String {
+        let mut parts: Vec<String> = (0..self.outputs.len())
+            .filter(|i| bits & (1 << i) != 0)
+            .map(|i| match self.outputs.spec(i) {
+                Some(spec) => format!("output[{i}] ({spec})"),
+                None => format!("output[{i}]"),
+            })
+            .collect();
+        for (k, side) in ["left", "right"].into_iter().enumerate() {
+            if bits & (1 << (8 + k)) != 0 {
+                parts.push(format!("{side} camera"));
+            }
+        }
+        parts.join(", ")
+    }
+
     fn flush(&mut self) -> Result<(), Error> {
         for f in [self.trace.as_mut(), self.angles.as_mut()]
             .into_iter()
@@ -646,9 +685,24 @@ pub fn track_with(
     let mut run = Run::start_with(opts, log, service)?;
     let limit = opts.max_frames.unwrap_or(u64::MAX);
     let mut result = Ok(());
+    let mut waiting = 0;
     while run.summary.frames < limit && !service.stop_requested() {
         match run.step() {
-            Ok(true) => service.frame(Instant::now(), run.summary.frames),
+            Ok(true) => {
+                // A device or host absent at start (or gone) is waited for while the run
+                // goes on; the service's status says which, and the log when that changes.
+                let now_waiting = run.waiting_bits();
+                if now_waiting != waiting {
+                    let text = run.waiting_text(now_waiting);
+                    let up = run.waiting_text(waiting & !now_waiting);
+                    if !up.is_empty() {
+                        log::info!("up now: {up}");
+                    }
+                    service.waiting(&text);
+                    waiting = now_waiting;
+                }
+                service.frame(Instant::now(), run.summary.frames)
+            }
             Ok(false) => break,
             Err(e) => {
                 result = Err(e);

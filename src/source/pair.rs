@@ -20,8 +20,10 @@
 //! `stale` (had a partner, but a newer pair was taken), `unpaired` (no partner within half a
 //! period), `overflow` (the pool was full: the tracker is far behind).
 //!
-//! A camera that fails (unplugged: `ENODEV`, `EIO`, no frame for the timeout) is closed and
-//! reopened by its thread with backoff ([`RECONNECT_MIN`] doubling to [`RECONNECT_MAX`]),
+//! A camera that is not there when the pair is opened (its node does not exist yet: a USB
+//! camera that enumerates a few seconds after boot) starts as down, and one that fails
+//! (unplugged: `ENODEV`, `EIO`, no frame for the timeout) is closed; either is (re)opened
+//! by its thread with backoff ([`RECONNECT_MIN`] doubling to [`RECONNECT_MAX`]),
 //! forever. Meanwhile `next_pair` keeps returning: frames of the live camera alone, with
 //! [`StereoLent::missing`] naming the absent side (its `Lent` is a blank frame); with both
 //! cameras gone, a blank pair once a frame period. [`crate::run::track::Run::step`] runs the
@@ -337,7 +339,9 @@ pub struct LivePair {
 impl LivePair {
     /// Opens both V4L2 cameras and starts streaming both before any thread runs, so a
     /// refused format or a full USB bus ([`SourceError::NoSpace`]) is an error here, at
-    /// start-up; after that, failures are reopened forever.
+    /// start-up; after that, failures are reopened forever. A camera whose node is not
+    /// there ([`is_absent`]) is not an error: it starts down and its thread opens it when it
+    /// appears (with a warning saying so; the frame period is then the configured fps').
     pub fn open(opts: &LiveOptions) -> Result<LivePair, SourceError> {
         let open = |spec: &CameraSpec, timeout: Duration| {
             let mut s = V4l2Source::open(&spec.path, spec.width, spec.height, spec.fps)?;
@@ -345,10 +349,30 @@ impl LivePair {
             s.start()?;
             Ok::<_, SourceError>(s)
         };
-        let l = open(&opts.left, opts.timeout)?;
-        let r = open(&opts.right, opts.timeout)?;
-        let period = l.interval().period_us().max(r.interval().period_us());
-        let warnings = [l.warning(), r.warning()].into_iter().flatten().collect();
+        let mut warnings: Vec<String> = Vec::new();
+        let mut period = 0;
+        let mut first = |side: &str, spec: &CameraSpec| -> Result<_, SourceError> {
+            match open(spec, opts.timeout) {
+                Ok(s) => {
+                    period = period.max(s.interval().period_us());
+                    warnings.extend(s.warning());
+                    Ok(Some(Box::new(s) as Box<dyn FrameSource + Send>))
+                }
+                Err(e) if is_absent(&e) => {
+                    period = period.max(1_000_000 / u64::from(spec.fps.max(1)));
+                    warnings.push(format!(
+                        "{side} camera {}: not there yet; waiting for it (retrying up to \
+                         every {} s)",
+                        spec.path.display(),
+                        RECONNECT_MAX.as_secs()
+                    ));
+                    Ok(None)
+                }
+                Err(e) => Err(e),
+            }
+        };
+        let l = first("left", &opts.left)?;
+        let r = first("right", &opts.right)?;
         let opener = |spec: &CameraSpec| -> Opener {
             let spec = spec.clone();
             let timeout = opts.timeout;
@@ -357,9 +381,8 @@ impl LivePair {
                 Ok(Box::new(s) as Box<dyn FrameSource + Send>)
             })
         };
-        let first: [Box<dyn FrameSource + Send>; 2] = [Box::new(l), Box::new(r)];
         let mut pair = LivePair::with_sources(
-            first,
+            [l, r],
             [opener(&opts.left), opener(&opts.right)],
             [
                 (opts.left.width, opts.left.height),
@@ -373,9 +396,10 @@ impl LivePair {
     }
 
     /// A pair over any two streaming sources (tests use synthetic ones), with the frame
-    /// sizes and the frame period; `reopen` reopens a side after it failed.
+    /// sizes and the frame period; `reopen` reopens a side after it failed, or opens it
+    /// the first time where `first` has none (a camera not there yet).
     pub fn with_sources(
-        first: [Box<dyn FrameSource + Send>; 2],
+        first: [Option<Box<dyn FrameSource + Send>>; 2],
         reopen: [Opener; 2],
         size: [(u32, u32); 2],
         period_us: u64,
@@ -383,8 +407,8 @@ impl LivePair {
     ) -> LivePair {
         let len = size.map(|(w, h)| frame_len(w, h));
         let mut sides = [Side::new(len[0]), Side::new(len[1])];
-        for s in &mut sides {
-            s.stats.up = true;
+        for (s, f) in sides.iter_mut().zip(&first) {
+            s.stats.up = f.is_some();
         }
         let shared = Arc::new(Shared {
             sides: Mutex::new(sides),
@@ -436,6 +460,19 @@ impl LivePair {
 
 const SIDE_NAMES: [&str; 2] = ["left", "right"];
 
+/// Whether opening a camera failed because its node is not there (yet): `ENOENT`, or
+/// `ENODEV`/`ENXIO` (a node whose device is gone), as opposed to a camera that is there
+/// and refuses (a wrong format, no permission, not a capture node).
+pub fn is_absent(e: &SourceError) -> bool {
+    match e {
+        SourceError::Device {
+            op: "open", error, ..
+        } => error.kind() == std::io::ErrorKind::NotFound,
+        SourceError::Disconnected { op: "open", .. } => true,
+        _ => false,
+    }
+}
+
 /// Sleeps `d` in short steps, returning early (false) when asked to stop.
 fn nap(shared: &Shared, d: Duration) -> bool {
     let step = Duration::from_millis(20);
@@ -454,14 +491,14 @@ fn nap(shared: &Shared, d: Duration) -> bool {
 /// The capture thread of side `k`.
 fn capture(
     k: usize,
-    first: Box<dyn FrameSource + Send>,
+    first: Option<Box<dyn FrameSource + Send>>,
     mut reopen: Opener,
     shared: &Shared,
     len: usize,
     log: bool,
 ) {
     let side = SIDE_NAMES[k];
-    let mut src = Some(first);
+    let mut src = first;
     let mut backoff = RECONNECT_MIN;
     let mut attempts = 0u32;
     let mut last_seq: Option<u64> = None;

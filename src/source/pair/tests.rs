@@ -146,7 +146,7 @@ fn threads_pair_frames_and_survive_a_disconnect() {
     });
     let reopen_left: Opener = Box::new(|| Ok(fake(None, None)));
     let mut p = LivePair::with_sources(
-        [fake(None, Some(7)), fake(Some(20), None)],
+        [Some(fake(None, Some(7))), Some(fake(Some(20), None))],
         [reopen_left, reopen_right],
         [(4, 2), (4, 2)],
         10_000,
@@ -190,7 +190,7 @@ fn both_cameras_down_still_returns_blank_pairs() {
         })
     };
     let mut p = LivePair::with_sources(
-        [fake(Some(0), None), fake(Some(0), None)],
+        [Some(fake(Some(0), None)), Some(fake(Some(0), None))],
         [never(), never()],
         [(4, 2), (4, 2)],
         10_000,
@@ -208,4 +208,62 @@ fn both_cameras_down_still_returns_blank_pairs() {
     let t1 = std::time::Instant::now();
     drop(p);
     assert!(t1.elapsed() < Duration::from_secs(1), "drop joins promptly");
+}
+
+/// A camera that is not there at start (its node appears 0.3 s later): the pair starts
+/// with that side down, the other camera's frames go on alone, and once the late camera
+/// opens, pairs follow.
+#[test]
+fn a_camera_absent_at_start_is_waited_for() {
+    let t0 = std::time::Instant::now();
+    let late: Opener = Box::new(move || {
+        if t0.elapsed() < Duration::from_millis(300) {
+            Err(SourceError::Device {
+                path: "/dev/mocap-right".into(),
+                op: "open",
+                error: std::io::ErrorKind::NotFound.into(),
+            })
+        } else {
+            Ok(fake(None, None))
+        }
+    });
+    let mut p = LivePair::with_sources(
+        [Some(fake(None, None)), None],
+        [Box::new(|| Ok(fake(None, None))), late],
+        [(4, 2), (4, 2)],
+        10_000,
+        false,
+    );
+    assert!(!p.stats().cameras[1].up);
+    let (mut alone, mut pairs_after) = (0, 0);
+    while pairs_after < 10 {
+        assert!(t0.elapsed() < Duration::from_secs(10), "{}", p.stats());
+        match p.next_pair().unwrap().unwrap().missing {
+            Missing::Right => alone += 1,
+            Missing::Neither => pairs_after += 1,
+            _ => {}
+        }
+    }
+    let st = p.stats();
+    assert!(alone > 5, "{st}");
+    assert!(st.cameras[1].up && st.cameras[1].reconnects == 1, "{st}");
+}
+
+#[test]
+fn only_a_missing_node_counts_as_absent() {
+    let dev = |kind: std::io::ErrorKind| SourceError::Device {
+        path: "/dev/video9".into(),
+        op: "open",
+        error: kind.into(),
+    };
+    assert!(is_absent(&dev(std::io::ErrorKind::NotFound)));
+    assert!(is_absent(&SourceError::Disconnected {
+        path: "/dev/video9".into(),
+        op: "open"
+    }));
+    assert!(!is_absent(&dev(std::io::ErrorKind::PermissionDenied)));
+    assert!(!is_absent(&SourceError::NotCapture {
+        path: "/dev/video9".into(),
+        card: "meta".into()
+    }));
 }
