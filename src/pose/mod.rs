@@ -17,7 +17,10 @@
 //!   shoulders and that arm's elbow.
 //! - shoulder_plane = atan2(a·F, a·O) (0 out to the side, +90 forward, for both arms; range
 //!   (-180, 180]). Same markers. Near elevation 0 or 180 the plane is ill-defined (like a
-//!   longitude at the pole) and follows noise; an exactly vertical arm gives 0.
+//!   longitude at the pole): its error grows as 1/sin(elevation), and a hanging arm's
+//!   plane is marker noise. So it is `None` (unknown: an empty ANGLES.csv field, an
+//!   invalid joint in the packets, the servo links' hold-then-neutral) while the elevation
+//!   is within [`PLANE_MIN_ELEVATION_DEG`] of 0 or 180: the arm hanging or straight up.
 //! - humeral_rotation (axial rotation of the upper arm), defined only when
 //!   elbow_flex ≥ [`HUMERAL_ROTATION_MIN_FLEX_DEG`], because the forearm is what shows it:
 //!   ```text
@@ -69,6 +72,15 @@ pub const MIN_SHOULDER_LINE_TILT_SIN: f64 = 0.01;
 /// Humeral rotation is reported only when the elbow is bent at least this much, degrees.
 /// Straighter, the forearm's direction across the upper arm is mostly marker noise.
 pub const HUMERAL_ROTATION_MIN_FLEX_DEG: f64 = 20.0;
+
+/// The shoulder plane is reported only while shoulder_elevation is in
+/// `PLANE_MIN_ELEVATION_DEG..=180 - PLANE_MIN_ELEVATION_DEG` (see the module docs). At 15°
+/// a marker error of 2 mm across a 30 cm upper arm (0.4°) moves the plane about 1.5°.
+pub const PLANE_MIN_ELEVATION_DEG: f64 = 15.0;
+
+/// Which joints are angles on a circle, wrapping at ±180° (the planes and the humeral
+/// rotations): their differences are taken the short way round (see [`smooth`]).
+pub const WRAPS: [bool; JOINT_COUNT] = [false, true, false, false, true, false, true, true];
 
 /// The humeral rotation's reference needs `1 + O·â` at least this (the upper arm more than
 /// about 8 degrees away from pointing straight across the chest).
@@ -264,16 +276,13 @@ impl JointAngles {
                 Side::Left => t.l,
                 Side::Right => -t.l,
             };
-            out[first] = Some(angle(a, -t.u).to_degrees());
+            let elevation = angle(a, -t.u).to_degrees();
+            out[first] = Some(elevation);
             let (forward, out_side) = (a.dot(t.f), a.dot(o));
-            // An exactly vertical arm has no plane; say 0 rather than let the signs of two
-            // zeros pick 0 or 180.
-            let vertical = forward.hypot(out_side) <= 1e-12 * a.length();
-            out[first + 1] = Some(if vertical {
-                0.0
-            } else {
-                wrap_deg(forward.atan2(out_side).to_degrees())
-            });
+            // Near the poles (hanging, straight up) the plane is noise: unknown.
+            let defined =
+                (PLANE_MIN_ELEVATION_DEG..=180.0 - PLANE_MIN_ELEVATION_DEG).contains(&elevation);
+            out[first + 1] = defined.then(|| wrap_deg(forward.atan2(out_side).to_degrees()));
             if let (Some(b), Some(flex)) = (b, flex) {
                 if flex >= HUMERAL_ROTATION_MIN_FLEX_DEG {
                     out[humeral] = twist(o, t.f, a.normalize(), b)
@@ -332,13 +341,22 @@ pub(crate) mod tests {
 
     #[track_caller]
     fn assert_arms(m: &[Option<DVec3>; 6], elevation: f64, plane: f64, flex: f64) {
+        assert_arms_plane(m, elevation, Some(plane), flex);
+    }
+
+    /// As [`assert_arms`], with the plane `None` where it is undefined.
+    #[track_caller]
+    fn assert_arms_plane(m: &[Option<DVec3>; 6], elevation: f64, plane: Option<f64>, flex: f64) {
         let j = angles(m);
         for (e, p, f) in [
             (L_SHOULDER_ELEVATION, L_SHOULDER_PLANE, L_ELBOW_FLEX),
             (R_SHOULDER_ELEVATION, R_SHOULDER_PLANE, R_ELBOW_FLEX),
         ] {
             assert_deg(j[e], elevation, JOINT_NAMES[e]);
-            assert_deg(j[p], plane, JOINT_NAMES[p]);
+            match plane {
+                Some(plane) => assert_deg(j[p], plane, JOINT_NAMES[p]),
+                None => assert_eq!(j[p], None, "{}", JOINT_NAMES[p]),
+            }
             assert_deg(j[f], flex, JOINT_NAMES[f]);
         }
     }
@@ -367,10 +385,10 @@ pub(crate) mod tests {
     #[test]
     fn basic_arm_poses() {
         assert_arms(&t_pose(), 90.0, 0.0, 0.0);
-        assert_arms(&both(DVec3::NEG_Y, DVec3::NEG_Y), 0.0, 0.0, 0.0);
+        assert_arms_plane(&both(DVec3::NEG_Y, DVec3::NEG_Y), 0.0, None, 0.0);
         assert_arms(&both(DVec3::Z, DVec3::Z), 90.0, 90.0, 0.0); // forward is +F for both
         assert_arms(&both(DVec3::NEG_Z, DVec3::NEG_Z), 90.0, -90.0, 0.0);
-        assert_arms(&both(DVec3::Y, DVec3::Y), 180.0, 0.0, 0.0);
+        assert_arms_plane(&both(DVec3::Y, DVec3::Y), 180.0, None, 0.0);
         assert_arms(&both(DVec3::X, DVec3::Z), 90.0, 0.0, 90.0);
         assert_arms(
             &both(DVec3::X, DVec3::NEG_X + DVec3::Z * 1e-3),
@@ -383,6 +401,46 @@ pub(crate) mod tests {
             * 30f64.to_radians().cos()
             - DVec3::Y * 30f64.to_radians().sin();
         assert_arms(&both(a, a), 60.0, 45.0, 0.0);
+    }
+
+    /// A hanging (or raised) arm's plane is unknown, not noise: an arm 14.9° from
+    /// hanging has none, at 15.1° it has its plane, and likewise near straight up.
+    #[test]
+    fn the_plane_is_unknown_near_hanging_and_straight_up() {
+        // Elevation e in the plane p (degrees): forward 45°.
+        let arm = |e: f64| {
+            let (e, p) = (e.to_radians(), 45f64.to_radians());
+            DVec3::new(e.sin() * p.cos(), -e.cos(), e.sin() * p.sin())
+        };
+        for (e, plane) in [
+            (0.0, None),
+            (5.0, None),
+            (14.9, None),
+            (15.1, Some(45.0)),
+            (90.0, Some(45.0)),
+            (164.9, Some(45.0)),
+            (165.1, None),
+            (180.0, None),
+        ] {
+            let j = angles(&both(arm(e), arm(e)));
+            assert!((j[L_SHOULDER_ELEVATION].unwrap() - e).abs() < 1e-9);
+            match plane {
+                Some(p) => assert!(
+                    (j[L_SHOULDER_PLANE].unwrap() - p).abs() < 1e-9,
+                    "{e}: {j:?}"
+                ),
+                None => assert_eq!(
+                    (j[L_SHOULDER_PLANE], j[R_SHOULDER_PLANE]),
+                    (None, None),
+                    "{e}"
+                ),
+            }
+        }
+        // Marker noise on a hanging arm used to swing the plane through any value.
+        let tiny = DVec3::new(1e-4, -1.0, -2e-4);
+        assert_eq!(angles(&both(tiny, tiny))[L_SHOULDER_PLANE], None);
+        assert!(WRAPS[L_SHOULDER_PLANE] && !WRAPS[L_SHOULDER_ELEVATION]);
+        assert!(WRAPS[R_HUMERAL_ROTATION] && !WRAPS[R_ELBOW_FLEX]);
     }
 
     #[test]

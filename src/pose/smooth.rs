@@ -12,14 +12,18 @@
 //! ```
 //!
 //! At rest the cutoff is `min_cutoff` (strong smoothing, little jitter); when the joint moves
-//! fast the cutoff rises with speed (little lag). A channel whose angle is `None` is reset:
+//! fast the cutoff rises with speed (little lag). On the joints that are angles on a circle
+//! ([`super::WRAPS`]: the shoulder planes and humeral rotations, in (-180, 180]),
+//! `x - x̂_prev` is the shortest angular difference, folded into (-180, 180], and `x̂` is
+//! folded back into (-180, 180]: an angle crossing ±180° (179 → -179 is a 2° step) is
+//! smoothed as the 2° it is, not as a 358° swing through 0. A channel whose angle is `None` is reset:
 //! the output is `None` too, and when the angle comes back the filter restarts from that
 //! value (no stale state). A frame whose time does not advance also restarts every channel.
 //! Fixed-size state, no allocation.
 
 use serde::Deserialize;
 
-use super::{JointAngles, JOINT_COUNT};
+use super::{JointAngles, JOINT_COUNT, WRAPS};
 
 /// `[smoothing]` in the config.
 ///
@@ -85,6 +89,16 @@ pub struct OneEuro {
     last_t_us: Option<u64>,
 }
 
+/// Degrees folded into (-180, 180].
+fn fold(d: f64) -> f64 {
+    let r = d.rem_euclid(360.0);
+    if r > 180.0 {
+        r - 360.0
+    } else {
+        r
+    }
+}
+
 fn alpha(cutoff: f64, dt: f64) -> f64 {
     let tau = 1.0 / (2.0 * std::f64::consts::PI * cutoff);
     1.0 / (1.0 + tau / dt)
@@ -121,18 +135,21 @@ impl OneEuro {
         self.last_t_us = Some(t_us);
         let p = self.params;
         let mut out = JointAngles::default();
-        for ((o, ch), x) in out.0.iter_mut().zip(&mut self.channels).zip(&angles.0) {
+        let channels = out.0.iter_mut().zip(&mut self.channels).zip(&angles.0);
+        for (((o, ch), x), wraps) in channels.zip(WRAPS) {
             let Some(x) = x.filter(|v| v.is_finite()) else {
                 *ch = None;
                 continue;
             };
             let next = match (*ch, dt) {
                 (Some(prev), Some(dt)) => {
-                    let dx = (x - prev.x) / dt;
+                    let step = if wraps { fold(x - prev.x) } else { x - prev.x };
+                    let dx = step / dt;
                     let dx_hat = prev.dx + alpha(p.d_cutoff, dt) * (dx - prev.dx);
                     let fc = p.min_cutoff + p.beta * dx_hat.abs();
+                    let x = prev.x + alpha(fc, dt) * step;
                     Channel {
-                        x: prev.x + alpha(fc, dt) * (x - prev.x),
+                        x: if wraps { fold(x) } else { x },
                         dx: dx_hat,
                     }
                 }
@@ -205,6 +222,41 @@ mod tests {
             frames as f64 * DT_US as f64 / 1000.0
         );
         assert!(frames <= 6, "{frames}");
+    }
+
+    /// A humeral rotation (and a plane) turning steadily through ±180°: the output follows
+    /// it the short way round. (Filtered as plain numbers, 179 -> -179 was a -358° step:
+    /// the output swung through 0, a transient sent to the servos.)
+    #[test]
+    fn angles_crossing_180_are_smoothed_the_short_way() {
+        use crate::pose::joint::{L_ELBOW_FLEX, L_HUMERAL_ROTATION, R_SHOULDER_PLANE};
+        let mut f = OneEuro::new(SmoothingParams::default());
+        let dist = |a: f64, b: f64| fold(a - b).abs();
+        let mut worst: f64 = 0.0;
+        for k in 0..120u64 {
+            // 150° to 210° (= -150°) and back down, 2° a frame.
+            let t = if k < 60 { k } else { 120 - k } as f64;
+            let x = fold(150.0 + 2.0 * t);
+            let mut a = JointAngles::default();
+            a.0[L_HUMERAL_ROTATION] = Some(x);
+            a.0[R_SHOULDER_PLANE] = Some(-x);
+            let y = f.filter(k * DT_US, &a);
+            for (i, want) in [(L_HUMERAL_ROTATION, x), (R_SHOULDER_PLANE, -x)] {
+                let got = y.0[i].unwrap();
+                assert!(got > -180.0 && got <= 180.0, "{got}");
+                worst = worst.max(dist(got, want));
+            }
+        }
+        println!("one euro across ±180°: worst lag {worst:.2}° at 2°/frame");
+        assert!(worst < 10.0, "{worst}");
+        // A joint that does not wrap is filtered as a plain number.
+        let mut f = OneEuro::new(SmoothingParams::default());
+        let mut a = JointAngles::default();
+        a.0[L_ELBOW_FLEX] = Some(179.0);
+        f.filter(0, &a);
+        a.0[L_ELBOW_FLEX] = Some(1.0);
+        let y = f.filter(DT_US, &a).0[L_ELBOW_FLEX].unwrap();
+        assert!(y > 1.0 && y < 179.0, "{y}");
     }
 
     #[test]
