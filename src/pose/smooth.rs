@@ -147,13 +147,24 @@ impl OneEuro {
                     let dx = step / dt;
                     let dx_hat = prev.dx + alpha(p.d_cutoff, dt) * (dx - prev.dx);
                     let fc = p.min_cutoff + p.beta * dx_hat.abs();
-                    let x = prev.x + alpha(fc, dt) * step;
-                    Channel {
-                        x: if wraps { fold(x) } else { x },
+                    let y = prev.x + alpha(fc, dt) * step;
+                    let next = Channel {
+                        x: if wraps { fold(y) } else { y },
                         dx: dx_hat,
+                    };
+                    // Angles far outside any joint's range can overflow the arithmetic:
+                    // start again from the input rather than send inf or NaN.
+                    if next.x.is_finite() && next.dx.is_finite() {
+                        next
+                    } else {
+                        Channel { x, dx: 0.0 }
                     }
                 }
                 _ => Channel { x, dx: 0.0 },
+            };
+            let next = Channel {
+                x: if wraps { fold(next.x) } else { next.x },
+                ..next
             };
             *ch = Some(next);
             *o = Some(next.x);

@@ -256,7 +256,15 @@ impl ServoRig {
                     s.lost_since = None;
                     s.state = ServoState::Tracking;
                     let u = (a - s.angle_min) / s.angle_span;
-                    let p = s.pulse_min + u * s.pulse_span;
+                    // A huge angle over a tiny span makes `u` infinite, and times a zero
+                    // pulse span that is NaN, which `clamp` passes through: a zero span
+                    // maps everything to `pulse_min`, and NaN holds where the servo is.
+                    let p = if s.pulse_span == 0.0 {
+                        s.pulse_min
+                    } else {
+                        s.pulse_min + u * s.pulse_span
+                    };
+                    let p = if p.is_nan() { s.pos } else { p };
                     (p.clamp(s.limit_min, s.limit_max), s.slew)
                 }
                 None => {
@@ -326,6 +334,34 @@ impl ServoRig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A finite but huge angle over a tiny angle range is an infinite `u`; with equal
+    /// pulses that made a NaN target, sent as 0 (outside the limits). Found by
+    /// tests/proptests.rs.
+    #[test]
+    fn huge_angles_over_tiny_ranges_stay_within_the_limits() {
+        let c: ServoConfig = toml::from_str(
+            "joint = \"l_elbow_flex\"\nchannel = 0\nangle_min = 0.0\nangle_max = 1e-300\n\
+             pulse_min = 1500\npulse_max = 1500\nlimit_min = 1000\nlimit_max = 2000\n",
+        )
+        .unwrap();
+        let mut rig = ServoRig::new(&[c]).unwrap();
+        let mut angles = JointAngles::default();
+        angles.0[2] = Some(1e300);
+        assert_eq!(rig.update(0, &angles), &[1500]);
+        angles.0[2] = Some(-f64::MAX);
+        assert_eq!(rig.update(1000, &angles), &[1500]);
+        let c: ServoConfig = toml::from_str(
+            "joint = \"l_elbow_flex\"\nchannel = 0\nangle_min = 0.0\nangle_max = 1e-300\n\
+             pulse_min = 1000\npulse_max = 2000\n",
+        )
+        .unwrap();
+        let mut rig = ServoRig::new(&[c]).unwrap();
+        angles.0[2] = Some(f64::MAX);
+        assert_eq!(rig.update(0, &angles), &[2000]);
+        angles.0[2] = Some(f64::MIN);
+        assert_eq!(rig.update(1, &angles), &[1000]);
+    }
 
     #[test]
     fn park_skips_the_hold_and_ramps_to_neutral() {
