@@ -147,7 +147,10 @@ fn a_page_viewer_costs_the_tracking_thread_no_allocation() {
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Arc;
     let dir = common::temp_dir("no-alloc-page");
-    let mut spec = scene::preset("occlusion").expect("occlusion preset");
+    // Half size: the page's buffers are sized from the config, and qemu-user is slow.
+    let mut spec = scene::preset("occlusion")
+        .expect("occlusion preset")
+        .with_size(320, 240);
     spec.frames = 45;
     let config = scene::write_recording(&spec, &dir).unwrap();
     let opts = TrackOptions {
