@@ -11,9 +11,11 @@
 //! 1. **starts** the trackers only when the whole T-pose is seen in both views: candidate
 //!    regions of every colour in both views are paired into 3D candidates (reprojection,
 //!    depth, region size against the ball's image size at that depth), the T-pose search
-//!    ([`crate::body::tpose`]) picks the assignment of all markers at once, and it must be
-//!    found [`AssocParams::confirm_frames`] frames in a row; the segment lengths measured
-//!    then are this person's [`BodyModel`];
+//!    ([`crate::body::tpose`]) picks the assignment of all markers at once; it starts at
+//!    once when exactly one assignment passes every check, else when the same one is found
+//!    [`AssocParams::confirm_frames`] frames in a row. The segment lengths (the median over
+//!    the start and the first [`MODEL_FRAMES`] frames with every arm marker in 3D) are
+//!    this person's [`BodyModel`];
 //! 2. **validates** every frame: each marker's two views are triangulated; a marker whose
 //!    views disagree, or whose segments to its neighbours break the model, or that jumped
 //!    away from its own prediction, is not reported; the view at fault is found by
@@ -43,7 +45,9 @@ mod tests;
 use glam::{DVec2, DVec3};
 use heapless::Vec as HVec;
 
-use crate::body::{best_on_ray, BodyModel, Near, PointEstimate, Shell, ARM_MARKERS, SEGMENTS};
+use crate::body::{
+    best_on_ray, BodyModel, Near, PointEstimate, Shell, ARM_MARKERS, SEGMENTS, STEREO_SIGMAS,
+};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
 use crate::track::{CameraTracker, MarkerSpec, Point, MAX_MARKERS};
@@ -57,7 +61,8 @@ pub struct AssocParams {
     /// Marker ball radius, metres (`[body] ball_diameter / 2`). Only bounds the start's
     /// size check loosely; each marker's own radius is measured at the start.
     pub ball_radius_m: f64,
-    /// The T-pose must be found this many frames in a row before tracking starts.
+    /// When more than one assignment passes the T-pose checks, the same one must be found
+    /// this many frames in a row before tracking starts.
     pub confirm_frames: u32,
     /// Centroid noise assumed for the stereo uncertainty of a point, px.
     pub pixel_sigma: f64,
@@ -69,7 +74,7 @@ impl Default for AssocParams {
             max_reprojection_px: 4.0,
             ball_radius_m: 0.0225,
             confirm_frames: 3,
-            pixel_sigma: 0.7,
+            pixel_sigma: 0.35,
         }
     }
 }
@@ -155,6 +160,10 @@ impl Verdict {
     };
 }
 
+/// The body model is the median of the lengths measured at the start and in this many
+/// more frames with all six arm markers in 3D.
+pub const MODEL_FRAMES: u32 = 15;
+
 /// Frames a marker's last 3D position predicts it (with its velocity) for the checks.
 const PREDICT_FRAMES: u64 = 20;
 /// How far a marker out of sight may have gone per frame, metres (2.4 m/s at 30 fps).
@@ -167,6 +176,13 @@ const UNDECIDED_FRAMES: u8 = 2;
 /// A view whose ring (see `track::MarkerView::ring`) is above this sits in a large region of
 /// its colour.
 const RING_MAX: u8 = 150;
+/// Two same-colour balls closer than this share of a diameter (plus the stereo σ) are
+/// one ball seen by two filters.
+const MERGED_SHARE: f64 = 0.8;
+
+/// Most known distractors kept (see [`Assoc::distractors`]).
+const MAX_DISTRACTORS: usize = 16;
+
 /// Nearest and farthest a marker may be from a camera, metres.
 const DEPTH_RANGE: (f64, f64) = (0.3, 12.0);
 
@@ -239,6 +255,10 @@ pub struct Assoc {
     order: [u8; MAX_MARKERS],
     started: bool,
     body: Option<BodyModel>,
+    /// Colour group of each marker (as the trackers group them at the start).
+    group: [usize; MAX_MARKERS],
+    /// Balls of a marker colour seen standing in the room at the start: `(group, centre)`.
+    distractors: HVec<(usize, DVec3), MAX_DISTRACTORS>,
     memory: [Memory; MAX_MARKERS],
     work: [Work; MAX_MARKERS],
     verdicts: [Verdict; MAX_MARKERS],
@@ -278,6 +298,8 @@ impl Assoc {
             order,
             started: false,
             body: None,
+            group: [0; MAX_MARKERS],
+            distractors: HVec::new(),
             memory: [Memory::default(); MAX_MARKERS],
             work: [Work::default(); MAX_MARKERS],
             verdicts: [Verdict::SEARCHING; MAX_MARKERS],
@@ -295,6 +317,16 @@ impl Assoc {
     /// This person's segment lengths, once tracking has started.
     pub fn body(&self) -> Option<&BodyModel> {
         self.body.as_ref()
+    }
+
+    /// The trackers' colour groups changed (a marker got a new colour): the groups are
+    /// read again and the distractors seen at the start, which were of the old colours,
+    /// forgotten.
+    pub fn colors_changed(&mut self, tracker: &CameraTracker) {
+        for i in 0..self.n {
+            self.group[i] = tracker.group_of(i).unwrap_or(0);
+        }
+        self.distractors.clear();
     }
 
     /// Whether the T-pose was found and the trackers started.
@@ -369,6 +401,7 @@ impl Assoc {
         self.unswap(left, right, cal);
         self.check_motion();
         self.check_body();
+        self.check_merged(left, right, cal);
         // Blame: a marker whose two views are not accepted together.
         for i in 0..n {
             let w = self.work[i];
@@ -437,7 +470,7 @@ impl Assoc {
                 }
             }
         }
-        self.check_hidden(left, right);
+        self.check_hidden(left, right, cal);
     }
 
     /// Drops marker `i`'s view in `side`.
@@ -624,7 +657,9 @@ impl Assoc {
                     continue;
                 }
                 let Some(e) = self.work[j].est else { continue };
-                let tol = body.tolerance(s) + 3.0 * e.sigma_lateral.max(e.sigma_depth * 0.5);
+                // The neighbour's own uncertainty, in the direction that is not known yet.
+                let tol =
+                    body.tolerance(s) + STEREO_SIGMAS * e.sigma_lateral.max(e.sigma_depth * 0.5);
                 let _ = shells.push(Shell {
                     centre: e.x,
                     radius: body.lengths[s],
@@ -710,30 +745,100 @@ impl Assoc {
         cost
     }
 
-    /// A same-colour marker's view that sits on a sibling's accepted view in that camera
-    /// is that sibling seen twice: the marker is hidden there.
-    fn check_hidden(&mut self, left: &mut CameraTracker, right: &mut CameraTracker) {
-        for side in [Side::Left, Side::Right] {
-            for i in 0..self.n {
-                if !self.work[i].live[side.index()] || self.work[i].accepted {
+    /// Where marker `i` is for depth order: this frame's point, else its last one.
+    fn depth_point(&self, i: usize) -> Option<DVec3> {
+        self.work[i].est.map(|e| e.x).or(self.memory[i].world)
+    }
+
+    /// Two balls cannot be in one place: two same-colour markers whose points are closer
+    /// than a ball's diameter are one ball seen by both filters (one hand passed in front
+    /// of the other). The one that was nearer the cameras is that ball; the other is hidden
+    /// behind it, in both views.
+    fn check_merged(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+        for i in 0..self.n {
+            for j in i + 1..self.n {
+                if self.group[i] != self.group[j] {
                     continue;
                 }
-                let t = Self::tracker(side, left, right);
-                let (Some(p), r) = (t.views()[i].position, t.views()[i].radius) else {
+                let (Some(a), Some(b)) = (self.work[i].est, self.work[j].est) else {
                     continue;
                 };
-                let hidden = (0..self.n).any(|j| {
-                    j != i
-                        && self.work[j].accepted
-                        && t.group_of(j) == t.group_of(i)
-                        && t.views()[j].position.is_some_and(|q| {
-                            let reach = (r.max(t.views()[j].radius) as i64) * 3 / 4;
-                            q.dist2(p.x, p.y) < reach * reach
-                        })
-                });
-                if hidden {
-                    self.work[i].reason = Some(Reason::Hidden);
-                    self.veto(i, side, left, right);
+                let r = self.memory[i].radius_m.max(self.memory[j].radius_m);
+                let apart =
+                    2.0 * r * MERGED_SHARE + STEREO_SIGMAS * a.sigma_lateral.max(b.sigma_lateral);
+                if a.x.distance(b.x) >= apart {
+                    continue;
+                }
+                // Depth order from before they met.
+                let before = |k: usize| self.memory[k].world.map(|x| x.distance(mid));
+                let hidden: &[usize] = match (before(i), before(j)) {
+                    (Some(di), Some(dj)) if di < dj => &[j],
+                    (Some(di), Some(dj)) if dj < di => &[i],
+                    _ => &[i, j],
+                };
+                for &k in hidden {
+                    self.work[k].accepted = false;
+                    self.work[k].est = None;
+                    self.work[k].reason = Some(Reason::Hidden);
+                    for side in [Side::Left, Side::Right] {
+                        if self.work[k].live[side.index()] {
+                            self.veto(k, side, left, right);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// A same-colour marker whose view sits on a sibling's in one camera is behind it
+    /// there (the one farther from that camera, by their points), and not seen there.
+    fn check_hidden(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        for side in [Side::Left, Side::Right] {
+            let cam = *camera(cal, side);
+            for i in 0..self.n {
+                for j in 0..self.n {
+                    if i == j
+                        || self.group[i] != self.group[j]
+                        || !self.work[i].live[side.index()]
+                        || !self.work[j].live[side.index()]
+                    {
+                        continue;
+                    }
+                    let t = Self::tracker(side, left, right);
+                    let (Some(p), Some(q)) = (t.views()[i].position, t.views()[j].position) else {
+                        continue;
+                    };
+                    let reach = (t.views()[i].radius.max(t.views()[j].radius) as i64) * 3 / 4;
+                    if q.dist2(p.x, p.y) >= reach * reach {
+                        continue;
+                    }
+                    // `i` is hidden if it is farther from this camera than `j`, or if only
+                    // `j` passed this frame's checks.
+                    let far = match (self.depth_point(i), self.depth_point(j)) {
+                        (Some(a), Some(b)) => cam.to_camera(a).z > cam.to_camera(b).z,
+                        _ => false,
+                    };
+                    let outranked = self.work[j].accepted && !self.work[i].accepted;
+                    if far || outranked {
+                        let other = side.other().index();
+                        let w = &mut self.work[i];
+                        // Seen in the other camera, it stays there if it passed.
+                        w.one_view_ok[other] |= w.accepted && w.live[other];
+                        w.accepted = false;
+                        w.reason = Some(Reason::Hidden);
+                        self.veto(i, side, left, right);
+                    }
                 }
             }
         }
@@ -788,6 +893,26 @@ impl Assoc {
             }
             self.verdicts[i] = v;
         }
+        self.refine_model();
+    }
+
+    /// The first frames after the start measure the segments again (the start may have
+    /// been one frame).
+    fn refine_model(&mut self) {
+        if self.start.refined >= MODEL_FRAMES || self.body.is_none() {
+            return;
+        }
+        let pts = self.arm.map(|i| i.and_then(|i| self.verdicts[i].world));
+        if pts.iter().any(Option::is_none) {
+            return;
+        }
+        let pts = pts.map(|p| p.unwrap_or(DVec3::ZERO));
+        if self.start.models.is_full() {
+            self.start.models.remove(0);
+        }
+        let _ = self.start.models.push(BodyModel::measure(&pts));
+        self.body = BodyModel::median(&self.start.models);
+        self.start.refined += 1;
     }
 
     /// A triangulated point of marker `i` this frame: its position and velocity.

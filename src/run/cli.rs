@@ -161,7 +161,7 @@ pub enum Command {
         /// marker-mocap-demo-XXXXXXXX in the system temporary folder, made for this run].
         #[arg(long)]
         dir: Option<PathBuf>,
-        /// Scene to render (tpose, arms, swing, cross, occlusion).
+        /// Scene to render (tpose, arms, swing, cross, occlusion, shaded, room, crossing, dance).
         #[arg(long, default_value = "arms")]
         scene: String,
         /// Number of stereo frames (default: the scene's own).
@@ -170,7 +170,7 @@ pub enum Command {
     },
     /// Render a synthetic stereo recording (dumps, calibration, config, truth.csv).
     Render {
-        /// Scene to render (tpose, arms, swing, cross, occlusion).
+        /// Scene to render (tpose, arms, swing, cross, occlusion, shaded, room, crossing, dance).
         #[arg(long)]
         scene: String,
         /// Output folder.
