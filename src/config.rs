@@ -35,7 +35,9 @@
 //! pulse_max = 2000
 //! ```
 //!
-//! Unknown keys are errors naming the key; every error names the file and the field.
+//! Unknown keys are errors naming the key; every error names the file and the field (a
+//! value of the wrong type too: `line 4: camera.left.width: invalid type: ...`). A file
+//! over [`MAX_FILE_BYTES`] (1 MiB) is refused without reading past the limit.
 
 use std::path::{Path, PathBuf};
 
@@ -69,6 +71,19 @@ macro_rules! define_overrides {
     };
 }
 crate::track::params::marker_params!(define_overrides);
+
+/// Longest marker name, characters.
+pub const MAX_MARKER_NAME: usize = 32;
+
+/// Whether `name` is a valid marker name: 1 to [`MAX_MARKER_NAME`] of `A-Z a-z 0-9 _ -`.
+/// Names go into CSV columns, packets, OSC addresses, JSON and the setup page, so they
+/// are kept to characters that need no quoting or escaping in any of them.
+pub fn is_marker_name(name: &str) -> bool {
+    (1..=MAX_MARKER_NAME).contains(&name.len())
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+}
 
 /// A loaded, validated configuration. Paths are resolved against the config's folder.
 #[derive(Clone, Debug)]
@@ -218,7 +233,7 @@ struct RawMarker {
 }
 
 /// Turns a `toml` error into "line L: message" (its own Display is several lines).
-pub(crate) fn toml_error_line(text: &str, e: &toml::de::Error) -> String {
+fn toml_error_line(text: &str, e: &toml::de::Error) -> String {
     let msg = e.message().trim().replace('\n', " ");
     match e.span() {
         Some(span) => {
@@ -227,6 +242,49 @@ pub(crate) fn toml_error_line(text: &str, e: &toml::de::Error) -> String {
         }
         None => msg,
     }
+}
+
+/// Deserializes TOML text; an error is one line naming the line and the key at fault:
+/// `line 2: left.fx: invalid type: string "abc", expected f64` (toml's own message names
+/// only the line; serde_path_to_error tracks the key path as serde walks the document).
+pub(crate) fn from_toml<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, String> {
+    serde_path_to_error::deserialize(toml::Deserializer::new(text)).map_err(|e| {
+        let path = e.path().to_string();
+        let line = toml_error_line(text, e.inner());
+        match (path.as_str(), line.split_once(": ")) {
+            (".", _) => line,
+            (_, Some((at, msg))) if at.starts_with("line ") => format!("{at}: {path}: {msg}"),
+            _ => format!("{path}: {line}"),
+        }
+    })
+}
+
+/// Largest config or calibration file read, bytes: far more than a real one (a few kB),
+/// and little enough that `--config /dev/zero` fails at once instead of filling the memory
+/// of a Pi Zero.
+pub const MAX_FILE_BYTES: u64 = 1 << 20;
+
+/// Reads a text file of at most `limit` bytes (`what` names it in the error: "config
+/// file"). Reads at most `limit + 1` bytes whatever the file is (a device, a pipe), so
+/// too large is an error saying the limit, not an exhausted memory.
+pub(crate) fn read_text(path: &Path, limit: u64, what: &str) -> std::io::Result<String> {
+    use std::io::Read as _;
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)?
+        .take(limit + 1)
+        .read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("larger than {limit} bytes, the most a {what} may be"),
+        ));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
+        )
+    })
 }
 
 /// Parses `#rrggbb` (the `#` is optional).
@@ -252,7 +310,7 @@ pub fn resolve(base: &Path, p: &str) -> PathBuf {
 impl Config {
     /// Reads and validates a config file.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        let text = read_text(path, MAX_FILE_BYTES, "config file").map_err(|e| ConfigError {
             file: path.to_path_buf(),
             message: format!("cannot read: {e}"),
         })?;
@@ -267,7 +325,7 @@ impl Config {
     /// As [`Config::load`], but a config without `[[marker]]` tables is accepted (with
     /// `markers` empty): `teach` reads such a config to propose the markers.
     pub fn load_for_teach(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        let text = read_text(path, MAX_FILE_BYTES, "config file").map_err(|e| ConfigError {
             file: path.to_path_buf(),
             message: format!("cannot read: {e}"),
         })?;
@@ -279,7 +337,7 @@ impl Config {
             file: path.to_path_buf(),
             message,
         };
-        let raw: RawConfig = toml::from_str(text).map_err(|e| err(toml_error_line(text, &e)))?;
+        let raw: RawConfig = from_toml(text).map_err(err)?;
         let base = path.parent().unwrap_or(Path::new("."));
 
         let camera = |side: &str, c: RawCamera| -> Result<CameraConfig, ConfigError> {
@@ -345,9 +403,10 @@ impl Config {
         for (i, m) in raw.marker.into_iter().enumerate() {
             let at = format!("marker[{i}]");
             let name = m.name.trim().to_string();
-            if name.is_empty() || !name.bytes().all(|b| b.is_ascii_graphic() && b != b',') {
+            if !is_marker_name(&name) {
                 return Err(err(format!(
-                    "{at}.name: {:?} must be non-empty, without spaces or commas",
+                    "{at}.name: {:?} must be 1 to {MAX_MARKER_NAME} characters of A-Z, a-z, \
+                     0-9, _ and -",
                     m.name
                 )));
             }
@@ -414,63 +473,269 @@ pub fn hex_color(c: [u8; 3]) -> String {
 /// byte-identical). A marker the file does not have is appended as a new
 /// `[[marker]]` table with its name and colour; markers of the file that are not given are
 /// left alone. The edited text must still load as a config before anything is written.
-///
-/// The write is atomic: the new text goes to a temporary file in the same folder, is
-/// synced, the old file is copied to `.bak`, and the temporary file is renamed over the
-/// config (a rename within one folder replaces the file in one step, so a reader sees the
-/// old or the new file, never a half-written one).
+/// The file is replaced as [`replace_file`] does it.
 pub fn write_markers_atomically(path: &Path, markers: &[MarkerConfig]) -> Result<(), ConfigError> {
     let err = |message: String| ConfigError {
         file: path.to_path_buf(),
         message,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+    let text = read_text(path, MAX_FILE_BYTES, "config file")
+        .map_err(|e| err(format!("cannot read: {e}")))?;
     let edited = with_marker_colors(&text, markers).map_err(err)?;
     // Parse once more: never replace a loadable config with one that is not.
     Config::parse_with(path, &edited, false)?;
+    replace_file(path, edited.as_bytes()).map_err(err)
+}
 
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let dir = if dir.as_os_str().is_empty() {
-        Path::new(".")
-    } else {
-        dir
+/// Replaces the file at `path` with `contents`, atomically, keeping the previous file as
+/// `<name>.bak` (if there was one). A symbolic link at `path` itself is the user's own
+/// and is followed: its target is replaced. Nothing else is followed:
+///
+/// 1. `contents` go to a new temporary file beside it, created exclusively (`O_CREAT |
+///    O_EXCL`: a name that exists, a planted symbolic link included, is never opened; the
+///    next name is tried), with the old file's permissions, and synced;
+/// 2. the old file is copied the same way into a second new temporary file, synced, and
+///    renamed over `<name>.bak` (a rename replaces a link at `.bak`, never writes through
+///    it). Until that rename the previous `.bak` is untouched, so a disk that fills up
+///    half-way leaves it whole;
+/// 3. the first temporary file is renamed over the file: a reader sees the old or the new
+///    file, never a half-written one, and the folder is synced.
+///
+/// On any error the temporary files are removed and the file and its `.bak` are as they
+/// were. The error is one line naming the file at fault.
+pub fn replace_file(path: &Path, contents: &[u8]) -> Result<(), String> {
+    use std::io::Write as _;
+    let target = match std::fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_symlink() => std::fs::canonicalize(path)
+            .map_err(|e| format!("cannot follow the symbolic link: {e}"))?,
+        _ => path.to_path_buf(),
     };
-    let name = path
+    let dir = match target.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = target
         .file_name()
-        .ok_or_else(|| err("is not a file name".into()))?
+        .ok_or_else(|| "is not a file name".to_string())?
         .to_string_lossy()
         .into_owned();
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let bak = dir.join(format!("{name}.bak"));
-    let io = |what: &str, p: &Path, e: std::io::Error| err(format!("{what} {}: {e}", p.display()));
-    let write_tmp = || -> std::io::Result<()> {
-        use std::io::Write as _;
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(edited.as_bytes())?;
-        f.sync_all()?;
-        // Keep the old file's permissions.
-        if let Ok(meta) = std::fs::metadata(path) {
-            std::fs::set_permissions(&tmp, meta.permissions())?;
-        }
-        Ok(())
+    let old = match std::fs::metadata(&target) {
+        Ok(m) => Some(m),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => return Err(format!("cannot read: {e}")),
     };
-    if let Err(e) = write_tmp() {
+    let io = |what: &str, p: &Path, e: std::io::Error| format!("{what} {}: {e}", p.display());
+    let perms = old.as_ref().map(|m| m.permissions());
+    let (tmp, mut f) = create_exclusive(dir, &format!(".{name}.tmp"))
+        .map_err(|(p, e)| io("cannot create", &p, e))?;
+    let written = (|| {
+        if let Some(p) = &perms {
+            f.set_permissions(p.clone())?;
+        }
+        f.write_all(contents)?;
+        f.sync_all()
+    })();
+    drop(f);
+    if let Err(e) = written {
         let _ = std::fs::remove_file(&tmp);
         return Err(io("cannot write", &tmp, e));
     }
-    if let Err(e) = std::fs::copy(path, &bak) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io("cannot keep the previous file as", &bak, e));
+    if old.is_some() {
+        let bak = dir.join(format!("{name}.bak"));
+        if let Err(m) = keep_backup(&target, dir, &name, perms.as_ref(), &bak) {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(format!(
+                "cannot keep the previous file as {}: {m}",
+                bak.display()
+            ));
+        }
     }
-    if let Err(e) = std::fs::rename(&tmp, path) {
+    if let Err(e) = std::fs::rename(&tmp, &target) {
         let _ = std::fs::remove_file(&tmp);
-        return Err(io("cannot replace the config with", &tmp, e));
+        return Err(io("cannot replace the file with", &tmp, e));
     }
-    // Make the rename itself durable where the platform allows syncing a folder.
+    // Make the renames durable where the platform allows syncing a folder.
     if let Ok(d) = std::fs::File::open(dir) {
         let _ = d.sync_all();
     }
     Ok(())
+}
+
+/// Step 2 of [`replace_file`]: `target` copied into a new temporary file, synced, renamed
+/// over `bak`.
+fn keep_backup(
+    target: &Path,
+    dir: &Path,
+    name: &str,
+    perms: Option<&std::fs::Permissions>,
+    bak: &Path,
+) -> Result<(), String> {
+    let (tmp, mut f) = create_exclusive(dir, &format!(".{name}.bak.tmp"))
+        .map_err(|(p, e)| format!("cannot create {}: {e}", p.display()))?;
+    let copied = (|| {
+        if let Some(p) = perms {
+            f.set_permissions(p.clone())?;
+        }
+        std::io::copy(&mut std::fs::File::open(target)?, &mut f)?;
+        f.sync_all()?;
+        drop(f);
+        std::fs::rename(&tmp, bak)
+    })();
+    copied.map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        e.to_string()
+    })
+}
+
+/// A new file `dir/stem-PID` (or `dir/stem-PID-N` if that name is taken), created with
+/// `O_CREAT | O_EXCL | O_NOFOLLOW`, mode 0600 until the caller sets the permissions. On
+/// error: the last name tried and the error.
+fn create_exclusive(
+    dir: &Path,
+    stem: &str,
+) -> Result<(PathBuf, std::fs::File), (PathBuf, std::io::Error)> {
+    use std::os::unix::fs::OpenOptionsExt as _;
+    let pid = std::process::id();
+    let mut last = dir.join(format!("{stem}-{pid}"));
+    for n in 0..100u32 {
+        let p = if n == 0 {
+            dir.join(format!("{stem}-{pid}"))
+        } else {
+            dir.join(format!("{stem}-{pid}-{n}"))
+        };
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+            .open(&p)
+        {
+            Ok(f) => return Ok((p, f)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = p,
+            Err(e) => return Err((p, e)),
+        }
+    }
+    Err((
+        last,
+        std::io::Error::new(
+            std::io::ErrorKind::AlreadyExists,
+            "100 temporary names are taken",
+        ),
+    ))
+}
+
+// ---- the colours file (`track --colors FILE`) ------------------------------------------
+
+/// The colours file as written (see [`Config::apply_colors`]).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawColors {
+    #[serde(default)]
+    marker: Vec<RawColor>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawColor {
+    name: String,
+    color: String,
+}
+
+/// The colours of a colours file's text, checked against `markers`: `(marker index,
+/// colour)` per table. Errors name the file and the table's key.
+fn parse_colors(
+    path: &Path,
+    text: &str,
+    markers: &[MarkerConfig],
+) -> Result<Vec<(usize, [u8; 3])>, ConfigError> {
+    let err = |message: String| ConfigError {
+        file: path.to_path_buf(),
+        message,
+    };
+    let raw: RawColors = from_toml(text).map_err(err)?;
+    let mut out = Vec::with_capacity(raw.marker.len());
+    for (i, m) in raw.marker.iter().enumerate() {
+        let name = m.name.trim();
+        let k = markers.iter().position(|c| c.name == name).ok_or_else(|| {
+            err(format!(
+                "marker[{i}].name: {name:?} is not a marker of the config (it has {})",
+                markers
+                    .iter()
+                    .map(|c| c.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ))
+        })?;
+        let color = parse_hex_color(&m.color).ok_or_else(|| {
+            err(format!(
+                "marker[{i}].color ({name}): {:?} is not an sRGB hex colour like \"#d0306a\"",
+                m.color
+            ))
+        })?;
+        out.push((k, color));
+    }
+    Ok(out)
+}
+
+impl Config {
+    /// The colours file: `[[marker]]` tables of `name` and `color` only, laid over the
+    /// config's markers by name. It is what the setup page's Save writes when the config
+    /// itself is not to be written (the packaged `/etc/marker-mocap/config.toml`, read-only
+    /// under the service's `ProtectSystem=strict`: the unit gives
+    /// `--colors /var/lib/marker-mocap/colors.toml`, in its `StateDirectory`).
+    ///
+    /// ```toml
+    /// [[marker]]
+    /// name = "l_hand"
+    /// color = "#2f8ad0"
+    /// ```
+    ///
+    /// Lays the colours file at `path` over the markers' colours. A file that does not
+    /// exist yet (nothing saved) changes nothing; a name that is not one of the config's
+    /// markers, a bad colour or any other key is an error naming the file and the key.
+    pub fn apply_colors(&mut self, path: &Path) -> Result<(), ConfigError> {
+        let text = match read_text(path, MAX_FILE_BYTES, "colours file") {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            Err(e) => {
+                return Err(ConfigError {
+                    file: path.to_path_buf(),
+                    message: format!("cannot read: {e}"),
+                })
+            }
+        };
+        for (k, color) in parse_colors(path, &text, &self.markers)? {
+            self.markers[k].color = color;
+        }
+        Ok(())
+    }
+}
+
+/// Writes `edited`'s colours into the colours file at `path` (creating it), each marker's
+/// `color` value replaced in place or its table appended, every other byte kept, as
+/// [`write_markers_atomically`] does for a config; `markers` are the config's, which every
+/// name must be one of. The file is replaced as [`replace_file`] does it.
+pub fn write_colors_atomically(
+    path: &Path,
+    edited: &[MarkerConfig],
+    markers: &[MarkerConfig],
+) -> Result<(), ConfigError> {
+    let err = |message: String| ConfigError {
+        file: path.to_path_buf(),
+        message,
+    };
+    let text = match read_text(path, MAX_FILE_BYTES, "colours file") {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            "# Marker colours saved from the setup page (marker-mocap track --colors); \
+             they replace the config's.\n"
+                .to_string()
+        }
+        Err(e) => return Err(err(format!("cannot read: {e}"))),
+    };
+    let edited_text = with_marker_colors(&text, edited).map_err(err)?;
+    parse_colors(path, &edited_text, markers)?;
+    replace_file(path, edited_text.as_bytes()).map_err(err)
 }
 
 /// The config text with each marker's `color` value replaced (see
@@ -625,12 +890,93 @@ particles = 50
                 "name = \"l_shoulder\"",
                 "marker[1].name",
             ),
+            // markup, spaces, commas, quotes, non-ASCII and overlong names are refused
+            (
+                "name = \"r_shoulder\"",
+                "name = \"<img src=x onerror=alert(1)>\"",
+                "marker[1].name: \"<img src=x onerror=alert(1)>\" must be 1 to 32 characters",
+            ),
+            (
+                "name = \"r_shoulder\"",
+                "name = \"r shoulder\"",
+                "marker[1].name",
+            ),
+            ("name = \"r_shoulder\"", "name = \"a,b\"", "marker[1].name"),
+            (
+                "name = \"r_shoulder\"",
+                "name = \"a\\\"b\"",
+                "marker[1].name",
+            ),
+            (
+                "name = \"r_shoulder\"",
+                "name = \"épaule\"",
+                "marker[1].name",
+            ),
+            ("name = \"r_shoulder\"", "name = \"\"", "marker[1].name"),
+            (
+                "name = \"r_shoulder\"",
+                "name = \"abcdefghijklmnopqrstuvwxyz0123456\"",
+                "marker[1].name",
+            ),
             ("source = \"left.yuv\"\n", "", "source"),
         ] {
             let e = parse(&GOOD.replacen(from, to, 1)).unwrap_err().to_string();
             assert!(e.contains(want), "{want}: {e}");
             assert!(!e.contains('\n'), "{e}");
         }
+    }
+
+    #[test]
+    fn a_value_of_the_wrong_type_names_its_key() {
+        for (from, to, want) in [
+            (
+                "width = 640",
+                "width = \"640\"",
+                "line 4: camera.left.width: invalid type",
+            ),
+            (
+                "particles = 50",
+                "particles = \"x\"",
+                "marker[1].tracker.particles: invalid type",
+            ),
+        ] {
+            let e = parse(&GOOD.replacen(from, to, 1)).unwrap_err().to_string();
+            assert!(e.contains(want), "{want}: {e}");
+            assert!(!e.contains('\n'), "{e}");
+        }
+    }
+
+    #[test]
+    fn oversized_configs_are_refused_with_the_limit() {
+        let e = Config::load(Path::new("/dev/zero"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("/dev/zero: cannot read: larger than 1048576 bytes, the most a config"),
+            "{e}"
+        );
+        let tmp = tempfile::Builder::new()
+            .prefix("mm-config-big-")
+            .tempdir()
+            .unwrap();
+        let big = tmp.path().join("config.toml");
+        let mut text = GOOD.to_string();
+        while text.len() as u64 <= MAX_FILE_BYTES {
+            text.push_str("# padding, padding, padding, padding, padding, padding, padding\n");
+        }
+        std::fs::write(&big, &text).unwrap();
+        assert!(Config::load(&big)
+            .unwrap_err()
+            .to_string()
+            .contains("larger than"));
+        text.truncate(MAX_FILE_BYTES as usize - 1);
+        text.push('\n');
+        std::fs::write(&big, &text).unwrap();
+        let e = Config::load(&big)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(!e.contains("larger than"), "{e}");
     }
 
     #[test]
@@ -713,6 +1059,137 @@ particles = 50
         c.markers[0].name = "bad name".into();
         assert!(write_markers_atomically(&path, &c.markers).is_err());
         assert_eq!(std::fs::read_to_string(&path).unwrap(), new);
+    }
+
+    /// Symbolic links planted at the temporary file's name and at `.bak` (say by another
+    /// user in a shared folder) are never written through, and the config stays a file.
+    /// (The save once followed both, overwriting their targets, and renamed the planted
+    /// link over the config.)
+    #[test]
+    fn the_save_writes_through_no_planted_link() {
+        use std::os::unix::fs::symlink;
+        let tmp = tempfile::Builder::new()
+            .prefix("mm-config-links-")
+            .tempdir()
+            .unwrap();
+        let dir = tmp.path();
+        let path = dir.join("config.toml");
+        std::fs::write(&path, GOOD).unwrap();
+        let victims = [dir.join("victim-tmp"), dir.join("victim-bak")];
+        for v in &victims {
+            std::fs::write(v, "precious\n").unwrap();
+        }
+        let planted = dir.join(format!(".config.toml.tmp-{}", std::process::id()));
+        symlink(&victims[0], &planted).unwrap();
+        symlink(&victims[1], dir.join("config.toml.bak")).unwrap();
+        symlink(
+            &victims[1],
+            dir.join(format!(".config.toml.bak.tmp-{}", std::process::id())),
+        )
+        .unwrap();
+        let mut c = Config::load(&path).unwrap();
+        c.markers[0].color = [1, 2, 3];
+        write_markers_atomically(&path, &c.markers).unwrap();
+        for v in &victims {
+            assert_eq!(std::fs::read_to_string(v).unwrap(), "precious\n", "{v:?}");
+        }
+        let kind = |p: &Path| std::fs::symlink_metadata(p).unwrap().file_type();
+        assert!(kind(&path).is_file());
+        assert!(kind(&dir.join("config.toml.bak")).is_file());
+        assert_eq!(
+            std::fs::read_to_string(dir.join("config.toml.bak")).unwrap(),
+            GOOD
+        );
+        assert_eq!(Config::load(&path).unwrap().markers[0].color, [1, 2, 3]);
+        // The planted links are left as they were; nothing else is left behind.
+        assert!(kind(&planted).is_symlink());
+        let mut names: Vec<_> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        assert_eq!(names.len(), 6, "{names:?}");
+    }
+
+    /// A config that is itself the user's symbolic link: its target is saved (with the
+    /// backup beside the target) and the link stays.
+    #[test]
+    fn a_linked_config_saves_its_target() {
+        let tmp = tempfile::Builder::new()
+            .prefix("mm-config-linked-")
+            .tempdir()
+            .unwrap();
+        let (real_dir, link_dir) = (tmp.path().join("real"), tmp.path().join("link"));
+        std::fs::create_dir_all(&real_dir).unwrap();
+        std::fs::create_dir_all(&link_dir).unwrap();
+        std::fs::write(real_dir.join("rig.toml"), GOOD).unwrap();
+        let link = link_dir.join("config.toml");
+        std::os::unix::fs::symlink(real_dir.join("rig.toml"), &link).unwrap();
+        let mut c = Config::parse(&link, GOOD).unwrap();
+        c.markers[0].color = [4, 5, 6];
+        write_markers_atomically(&link, &c.markers).unwrap();
+        assert!(std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        assert_eq!(
+            Config::parse(&link, &std::fs::read_to_string(&link).unwrap())
+                .unwrap()
+                .markers[0]
+                .color,
+            [4, 5, 6]
+        );
+        assert_eq!(
+            std::fs::read_to_string(real_dir.join("rig.toml.bak")).unwrap(),
+            GOOD
+        );
+    }
+
+    #[test]
+    fn a_colours_file_lies_over_the_config() {
+        let tmp = tempfile::Builder::new()
+            .prefix("mm-config-colors-")
+            .tempdir()
+            .unwrap();
+        let file = tmp.path().join("colors.toml");
+        let mut c = parse(GOOD).unwrap();
+        // Nothing saved yet: nothing changes.
+        c.apply_colors(&file).unwrap();
+        assert_eq!(c.markers[1].color, [0xd0, 0x30, 0x6a]);
+        let mut edited = c.markers[1].clone();
+        edited.color = [1, 2, 3];
+        write_colors_atomically(&file, std::slice::from_ref(&edited), &c.markers).unwrap();
+        edited.color = [4, 5, 6];
+        write_colors_atomically(&file, std::slice::from_ref(&edited), &c.markers).unwrap();
+        let text = std::fs::read_to_string(&file).unwrap();
+        assert_eq!(text.matches("[[marker]]").count(), 1, "{text}");
+        let mut c = parse(GOOD).unwrap();
+        c.apply_colors(&file).unwrap();
+        assert_eq!(c.markers[0].color, [0xd0, 0x30, 0x6a]);
+        assert_eq!(c.markers[1].color, [4, 5, 6]);
+        assert!(tmp.path().join("colors.toml.bak").exists());
+        for (bad, want) in [
+            (
+                "[[marker]]\nname = \"nose\"\ncolor = \"#010203\"\n",
+                "marker[0].name: \"nose\" is not a marker",
+            ),
+            (
+                "[[marker]]\nname = \"l_shoulder\"\ncolor = \"red\"\n",
+                "marker[0].color (l_shoulder)",
+            ),
+            (
+                "[[marker]]\nname = \"l_shoulder\"\nsize = 3\n",
+                "unknown field `size`",
+            ),
+            ("[camera]\n", "unknown field `camera`"),
+        ] {
+            std::fs::write(&file, bad).unwrap();
+            let e = c.apply_colors(&file).unwrap_err().to_string();
+            assert!(
+                e.starts_with(&format!("{}: ", file.display())) && e.contains(want),
+                "{e}"
+            );
+        }
     }
 
     #[test]

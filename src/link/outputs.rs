@@ -175,15 +175,24 @@ pub(crate) fn host_port(
     Ok((host.to_string(), port))
 }
 
+/// Highest baud rate accepted: Linux's highest standard rate (`B4000000`); FTDI and CH34x
+/// USB adapters top out at 3 and 2 Mbaud.
+pub const MAX_BAUD: u32 = 4_000_000;
+
 /// Splits `PATH[@BAUD]`.
 pub(crate) fn path_baud(s: &str, default_baud: u32) -> Result<(PathBuf, u32), String> {
     let (path, baud) = match s.rsplit_once('@') {
         Some((p, b)) if !b.is_empty() && b.bytes().all(|c| c.is_ascii_digit()) => {
-            let baud = b
-                .parse::<u32>()
-                .ok()
-                .filter(|&b| b > 0)
-                .ok_or_else(|| format!("baud rate {b:?} is not a positive number"))?;
+            let baud = match b.parse::<u64>() {
+                Ok(0) => return Err("baud rate 0 is not a positive number".into()),
+                Ok(n) if n <= MAX_BAUD as u64 => n as u32,
+                _ => {
+                    return Err(format!(
+                        "baud rate {b} is above {MAX_BAUD}, the highest rate Linux serial \
+                         drivers set"
+                    ))
+                }
+            };
             (p, baud)
         }
         _ => (s, default_baud),
@@ -309,7 +318,8 @@ pub struct OutputStats {
     /// UDP: datagrams sent. Serial: frames written to the port.
     pub sent: u64,
     /// Frames dropped without an error: socket buffer full, queue full (newest replaced the
-    /// oldest), or dequeued while the port was being reopened.
+    /// oldest), dequeued while the port was being reopened (or was not there yet), or sent
+    /// before the host name resolved.
     pub dropped: u64,
     /// Refused datagrams, failed writes, failed reopen attempts.
     pub errors: u64,
@@ -379,6 +389,9 @@ pub struct Outputs {
     /// One buffer big enough for any encoding, reused by every output.
     scratch: Box<[u8; vmc::MAX_BUNDLE_LEN]>,
     epoch: Instant,
+    /// The capture time of the last frame sent and when it was sent: [`Outputs::park`]
+    /// carries the servo rigs' clock on from there.
+    last_frame: Option<(u64, Instant)>,
 }
 
 impl Outputs {
@@ -420,6 +433,18 @@ impl Outputs {
                         .unwrap_or(WRITE_TIMEOUT);
                     let sink = SerialSink::open(path, *baud, timeout, preamble, epoch)
                         .map_err(|e| format!("{at} ({spec}): {e}"))?;
+                    if !sink
+                        .stats()
+                        .online
+                        .load(std::sync::atomic::Ordering::Relaxed)
+                    {
+                        log::warn!(
+                            "{at} ({spec}): {} is not there yet; waiting for it (retrying up \
+                             to every {} s) while the other outputs run",
+                            path.display(),
+                            super::serial::BACKOFF_MAX.as_secs()
+                        );
+                    }
                     Sink::Serial(sink, Box::new(enc))
                 }
             };
@@ -434,6 +459,7 @@ impl Outputs {
             outputs,
             scratch: Box::new([0; vmc::MAX_BUNDLE_LEN]),
             epoch,
+            last_frame: None,
         })
     }
 
@@ -523,6 +549,7 @@ impl Outputs {
 
     /// Sends one frame to every output. Never blocks, never allocates.
     pub fn send(&mut self, frame: &PoseFrame) -> SendSummary {
+        self.last_frame = Some((frame.t_us, Instant::now()));
         let repr = Repr::from_frame(frame);
         let mut sum = SendSummary::default();
         let buf = &mut self.scratch[..];
@@ -554,7 +581,7 @@ impl Outputs {
                     o.stats.sent += 1;
                     sum.sent += 1;
                 }
-                Some(Sent::Dropped) => {
+                Some(Sent::Dropped | Sent::Unresolved) => {
                     o.stats.dropped += 1;
                     sum.dropped += 1;
                 }
@@ -574,10 +601,16 @@ impl Outputs {
     /// outputs get nothing. Returns whether every rig reached neutral. Blocks (sleeps) for up
     /// to `timeout`; dropping the outputs afterwards lets the writer threads write what is
     /// queued, then closes the ports.
+    ///
+    /// The rigs' clock goes on from the last frame's capture time by the wall-clock time
+    /// since it was sent: the frames' clock (a dump's, or the kernel's monotonic one for
+    /// cameras) is the one the rigs have run on, and a ramp needs time to move forward on
+    /// it. (Timing the park on another clock behind it left the rigs where they were.)
     pub fn park(&mut self, period: Duration, timeout: Duration) -> bool {
         let start = Instant::now();
+        let (base_us, base) = self.last_frame.unwrap_or((0, self.epoch));
         loop {
-            let t_us = self.epoch.elapsed().as_micros() as u64;
+            let t_us = base_us.saturating_add(base.elapsed().as_micros() as u64);
             let mut all = true;
             let buf = &mut self.scratch[..SLOT_BYTES];
             for o in self.outputs.iter_mut() {
@@ -613,6 +646,25 @@ impl Outputs {
                 return false;
             }
             std::thread::sleep(period);
+        }
+    }
+
+    /// How many outputs wait for their device or host (a serial port not there or being
+    /// reopened, a host name not resolved yet). Cheap: one atomic load per output.
+    pub fn waiting_count(&self) -> usize {
+        (0..self.outputs.len())
+            .filter(|&i| self.is_waiting(i))
+            .count()
+    }
+
+    /// Whether output `i` waits for its device or host.
+    pub fn is_waiting(&self, i: usize) -> bool {
+        match self.outputs.get(i).map(|o| &o.sink) {
+            Some(Sink::Udp(u) | Sink::Vmc(u)) => !u.is_resolved(),
+            Some(Sink::Serial(s, _)) => {
+                !s.stats().online.load(std::sync::atomic::Ordering::Relaxed)
+            }
+            None => false,
         }
     }
 
@@ -755,6 +807,15 @@ mod tests {
             ("tcp:host:1", "unknown output kind \"tcp\""),
             ("serial:", "PATH is empty"),
             ("serial:@9600", "PATH is empty"),
+            (
+                "serial:/dev/ttyUSB0@0",
+                "baud rate 0 is not a positive number",
+            ),
+            (
+                "serial:/dev/ttyUSB0@99999999999",
+                "baud rate 99999999999 is above 4000000",
+            ),
+            ("serial:/dev/ttyUSB0@4000001:ssc32", "is above 4000000"),
             ("nonsense", "expected udp:HOST:PORT"),
         ] {
             let e = p(s).unwrap_err();

@@ -26,16 +26,25 @@ pub struct Cli {
 pub enum Command {
     /// Track every frame of the configured stereo recording; write 3D markers and angles.
     ///
-    /// SIGTERM or SIGINT stops it cleanly (servo rigs to neutral, files flushed, exit 0).
+    /// SIGTERM, SIGINT or SIGHUP stops it cleanly (servo rigs to neutral, files flushed,
+    /// exit 0).
     /// Under systemd (Type=notify) it reports READY=1, watchdog pings and status lines.
     Track {
         /// The run's config.toml.
         #[arg(long)]
         config: PathBuf,
-        /// Write per-frame, per-marker 2D and 3D positions here.
+        #[arg(
+            long,
+            value_name = "FILE",
+            help = "Marker colours laid over the config's: a file of [[marker]] tables with \
+                    name and color (it need not exist yet). The setup page's Save writes here \
+                    instead of into the config (the service's /etc config is read-only)."
+        )]
+        colors: Option<PathBuf>,
+        /// Write per-frame, per-marker 2D and 3D positions here (`-`: standard output).
         #[arg(long)]
         trace: Option<PathBuf>,
-        /// Write per-frame joint angles here.
+        /// Write per-frame joint angles here (`-`: standard output).
         #[arg(long)]
         angles: Option<PathBuf>,
         /// Seed of the particle filters' noise; the same seed and input give the same output.
@@ -80,6 +89,17 @@ pub enum Command {
         /// With --http: keep serving the page this many seconds after the last frame.
         #[arg(long, value_name = "SECONDS", default_value_t = 0.0, requires = "http")]
         http_hold: f64,
+        #[arg(
+            long = "http-allow-host",
+            value_name = "NAME",
+            requires = "http",
+            help = "With --http: also answer requests for the page by this host name or \
+                    address (NAME, on the --http port, or NAME:PORT), e.g. the Pi's name or \
+                    LAN address when the page is reached from another machine. Besides \
+                    these, only the bound address and localhost, 127.0.0.1 and [::1] are \
+                    answered (a guard against DNS rebinding). Repeatable."
+        )]
+        http_allow_hosts: Vec<String>,
         /// Print no summary and no progress bar.
         #[arg(long, short)]
         quiet: bool,
@@ -137,8 +157,8 @@ pub enum Command {
     },
     /// Render a synthetic stereo recording, track it, and compare with its ground truth.
     Demo {
-        /// Where the recording and the CSV files go (default: marker-mocap-demo in the system
-        /// temporary folder).
+        /// Where the recording and the CSV files go [default: a new folder
+        /// marker-mocap-demo-XXXXXXXX in the system temporary folder, made for this run].
         #[arg(long)]
         dir: Option<PathBuf>,
         /// Scene to render (tpose, arms, swing, cross, occlusion, shaded, room, crossing, dance).
@@ -199,6 +219,7 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     match cli.command {
         Command::Track {
             config,
+            colors,
             trace,
             angles,
             seed,
@@ -211,6 +232,7 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             plot,
             http,
             http_hold,
+            http_allow_hosts,
             quiet,
         } => {
             if !(http_hold.is_finite() && (0.0..=86_400.0).contains(&http_hold)) {
@@ -218,6 +240,7 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             }
             let opts = TrackOptions {
                 config,
+                colors,
                 trace,
                 angles,
                 seed,
@@ -234,11 +257,12 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 http: http.map(|addr| crate::run::page::PageOptions {
                     addr,
                     hold: std::time::Duration::from_secs_f64(http_hold),
+                    allow_hosts: http_allow_hosts,
                 }),
             };
-            let stop = service::stop_on_signals()
-                .map_err(|e| Error::Setup(format!("cannot handle SIGTERM/SIGINT: {e}")))?;
-            let mut service = Service::from_env(stop);
+            let flags = service::stop_on_signals()
+                .map_err(|e| Error::Setup(format!("cannot handle SIGTERM/SIGINT/SIGHUP: {e}")))?;
+            let mut service = Service::from_signals(flags);
             let result = track_with(&opts, &mut LogLines::default(), &mut service);
             if let Err(e) = &result {
                 service.status(&format!("error: {e}"));
@@ -278,7 +302,10 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             if let Some(n) = frames {
                 spec.frames = n.max(1);
             }
-            let dir = dir.unwrap_or_else(|| std::env::temp_dir().join("marker-mocap-demo"));
+            let dir = match dir {
+                Some(d) => d,
+                None => demo::fresh_dir(&std::env::temp_dir(), "marker-mocap-demo")?,
+            };
             demo::demo(&spec, &dir, &mut std::io::stdout())?;
         }
         Command::Render {
@@ -326,18 +353,26 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             repeat,
             ..
         } => {
-            let config = match config {
-                Some(c) => c,
+            // Without a recording: the arms scene, rendered into a folder of this run's own
+            // and removed after it is loaded.
+            let (config, rendered) = match config {
+                Some(c) => (c, None),
                 None => {
-                    let dir = std::env::temp_dir().join("marker-mocap-bench");
+                    let dir = demo::fresh_dir(&std::env::temp_dir(), "marker-mocap-bench")?;
                     let mut spec = demo::preset("arms")?;
                     spec.frames = spec.frames.max(frames);
                     eprintln!("rendering the arms scene into {}", dir.display());
-                    demo::render(&spec, &dir)?
+                    let config = demo::render(&spec, &dir).inspect_err(|_| {
+                        let _ = std::fs::remove_dir_all(&dir);
+                    })?;
+                    (config, Some(dir))
                 }
             };
-            let report = bench_recording(&config, frames, repeat)?;
-            print!("{report}");
+            let report = bench_recording(&config, frames, repeat);
+            if let Some(dir) = rendered {
+                let _ = std::fs::remove_dir_all(dir);
+            }
+            print!("{}", report?);
         }
         Command::Listen { spec, count } => crate::link::listen::main(&spec, count)?,
         Command::Devices => live::devices(&mut std::io::stdout())?,

@@ -24,8 +24,56 @@ pub fn preset(name: &str) -> Result<SceneSpec, Error> {
     })
 }
 
+/// Largest rendered frame: 4K UHD, the largest webcam mode. The renderer keeps about
+/// 120 bytes per pixel (rays, background, depth, colour, both views): 1 GB at this size.
+pub const MAX_RENDER_SIZE: (u32, u32) = (3840, 2160);
+
+/// Checks a scene's frame size before anything is allocated: YUYV needs an even width,
+/// and a size past [`MAX_RENDER_SIZE`] would exhaust the memory.
+pub fn check_size(spec: &SceneSpec) -> Result<(), Error> {
+    let (w, h) = (spec.width, spec.height);
+    let (max_w, max_h) = MAX_RENDER_SIZE;
+    if w == 0 || w % 2 != 0 || w > max_w || h == 0 || h > max_h {
+        return Err(Error::Setup(format!(
+            "--width {w} --height {h}: the width must be an even number of pixels in \
+             2..={max_w} (YUYV pairs pixels) and the height in 1..={max_h}"
+        )));
+    }
+    Ok(())
+}
+
+/// Makes a new, empty folder `parent/prefix-XXXXXXXX` for one run, readable and writable by
+/// this user only (mode 0700). `mkdir` never follows a symbolic link and fails on a name
+/// that exists, so nothing another user planted in a shared temporary folder is written
+/// through; a taken name is skipped. The name mixes the time and the process id.
+pub fn fresh_dir(parent: &Path, prefix: &str) -> Result<PathBuf, Error> {
+    use std::os::unix::fs::DirBuilderExt as _;
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+        ^ (u64::from(std::process::id()) << 32);
+    let mut last = std::io::Error::other("no name tried");
+    for n in 0..100u64 {
+        // splitmix64: consecutive tries give unrelated names.
+        let mut z = seed.wrapping_add(n.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        let dir = parent.join(format!("{prefix}-{:08x}", (z ^ (z >> 31)) as u32));
+        match std::fs::DirBuilder::new().mode(0o700).create(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = e,
+            Err(error) => return Err(Error::Output { path: dir, error }),
+        }
+    }
+    Err(Error::Output {
+        path: parent.join(format!("{prefix}-*")),
+        error: last,
+    })
+}
+
 /// Renders `spec` into `dir`, returning the config path.
 pub fn render(spec: &SceneSpec, dir: &Path) -> Result<PathBuf, Error> {
+    check_size(spec)?;
     std::fs::create_dir_all(dir).map_err(|error| Error::Output {
         path: dir.to_path_buf(),
         error,

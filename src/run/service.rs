@@ -4,11 +4,18 @@
 //! The `track` loop calls [`Service::frame`] once per stereo frame and stops when
 //! [`Service::stop_requested`] says so; nothing here touches the pipeline.
 //!
-//! - **Stop**: [`stop_on_signals`] turns SIGTERM (systemd's stop) and SIGINT (Ctrl-C) into
-//!   an [`AtomicBool`]. The loop finishes the frame it is on, sends the servo rigs to
-//!   neutral, flushes the CSV files and closes the outputs, then exits 0. A second signal
-//!   while that runs exits at once with status 1 (a stuck stop can still be killed with
-//!   Ctrl-C twice).
+//! - **Stop**: [`stop_on_signals`] turns SIGTERM (systemd's stop), SIGINT (Ctrl-C) and
+//!   SIGHUP (the terminal or SSH session went away) into an [`AtomicBool`]. The loop
+//!   finishes the frame it is on, sends the servo rigs to neutral, flushes the CSV files and
+//!   closes the outputs, then exits 0. Every state that waits checks the flag at least
+//!   every 20 ms (the page's `--http-hold`, waiting for a device that is not there yet), so
+//!   a stop begins within a second; only the servo rigs' ramp to neutral takes longer (at
+//!   most [`crate::run::track::PARK_TIMEOUT`]). More signals while that runs change
+//!   nothing: the stop always parks the rigs and flushes the files (SIGKILL still kills
+//!   at once; the CSV files then still end with a whole line, see [`super::csv`]).
+//!   While the config, calibration and sources are being opened (nothing written, nothing
+//!   sent yet), a signal exits at once with status 0: an `open` of a FIFO, say, can block
+//!   where no flag is looked at.
 //! - **sd_notify** (`sd_notify(3)`): when `$NOTIFY_SOCKET` is set (systemd sets it for
 //!   `Type=notify`), each state change is one datagram on that unix socket: `READY=1` once
 //!   the sources and outputs are open and the first frame is tracked, `WATCHDOG=1` from the
@@ -33,17 +40,30 @@ use std::time::{Duration, Instant};
 /// How often a `STATUS=` line with the frame rate is sent.
 pub const STATUS_EVERY: Duration = Duration::from_secs(5);
 
-/// Registers SIGTERM and SIGINT: the first sets the returned flag, a second one exits the
-/// process with status 1.
-pub fn stop_on_signals() -> io::Result<Arc<AtomicBool>> {
-    use signal_hook::consts::{SIGINT, SIGTERM};
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [SIGTERM, SIGINT] {
-        // Order matters: the conditional shutdown sees the flag before this signal sets it.
-        signal_hook::flag::register_conditional_shutdown(sig, 1, Arc::clone(&stop))?;
-        signal_hook::flag::register(sig, Arc::clone(&stop))?;
+/// The flags [`stop_on_signals`] sets and reads.
+#[derive(Clone, Debug)]
+pub struct StopFlags {
+    /// Set by SIGTERM, SIGINT and SIGHUP.
+    pub stop: Arc<AtomicBool>,
+    /// While set, those signals exit the process at once (status 0): set until
+    /// [`Service::loaded`].
+    pub loading: Arc<AtomicBool>,
+}
+
+/// Registers SIGTERM, SIGINT and SIGHUP: each sets the stop flag, or, while `loading` is
+/// set, exits the process at once with status 0 (see the module docs).
+pub fn stop_on_signals() -> io::Result<StopFlags> {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let flags = StopFlags {
+        stop: Arc::new(AtomicBool::new(false)),
+        loading: Arc::new(AtomicBool::new(true)),
+    };
+    for sig in [SIGTERM, SIGINT, SIGHUP] {
+        // Order matters: the conditional shutdown runs first and sees `loading`.
+        signal_hook::flag::register_conditional_shutdown(sig, 0, Arc::clone(&flags.loading))?;
+        signal_hook::flag::register(sig, Arc::clone(&flags.stop))?;
     }
-    Ok(stop)
+    Ok(flags)
 }
 
 /// The service manager's notification socket (`$NOTIFY_SOCKET`).
@@ -101,12 +121,15 @@ pub fn watchdog_interval(usec: Option<&str>, pid: Option<&str>) -> Option<Durati
 pub struct Service {
     notify: Option<Notifier>,
     stop: Arc<AtomicBool>,
+    loading: Option<Arc<AtomicBool>>,
     watchdog: Option<Duration>,
     last_ping: Option<Instant>,
     ready: bool,
     status_at: Option<(Instant, u64)>,
     /// Reused for STATUS lines: no allocation per line once it has grown.
     line: String,
+    /// What the run waits for (a device or host not there yet), added to STATUS lines.
+    waiting: String,
 }
 
 impl Service {
@@ -124,11 +147,13 @@ impl Service {
         Service {
             notify,
             stop,
+            loading: None,
             watchdog,
             last_ping: None,
             ready: false,
             status_at: None,
             line: String::with_capacity(128),
+            waiting: String::new(),
         }
     }
 
@@ -151,6 +176,21 @@ impl Service {
             log::debug!("watchdog: pinging every {} ms", w.as_millis());
         }
         Service::new(notify, watchdog, stop)
+    }
+
+    /// From systemd's environment and the flags of [`stop_on_signals`].
+    pub fn from_signals(flags: StopFlags) -> Service {
+        let mut s = Service::from_env(flags.stop);
+        s.loading = Some(flags.loading);
+        s
+    }
+
+    /// The config, calibration and sources are open: from now on a signal asks for a
+    /// clean stop instead of exiting at once.
+    pub fn loaded(&mut self) {
+        if let Some(l) = &self.loading {
+            l.store(false, Ordering::Relaxed);
+        }
     }
 
     /// Whether a stop was asked for (a signal): the loop ends after this frame.
@@ -176,6 +216,32 @@ impl Service {
         }
     }
 
+    /// What the run waits for (`""`: nothing): a device or host absent at start or gone,
+    /// e.g. `output[0] (serial:/dev/ttyUSB0@115200:native)`. Sent at once as
+    /// `STATUS=tracking; waiting for ...` and kept in the status lines that follow.
+    pub fn waiting(&mut self, what: &str) {
+        self.waiting.clear();
+        self.waiting.push_str(what);
+        if !what.is_empty() {
+            log::warn!("waiting for {what}");
+        }
+        if self.ready {
+            self.line.clear();
+            self.line.push_str("STATUS=tracking");
+            self.push_waiting();
+            if let Some(n) = &self.notify {
+                let _ = n.send(&self.line);
+            }
+        }
+    }
+
+    fn push_waiting(&mut self) {
+        if !self.waiting.is_empty() {
+            self.line.push_str("; waiting for ");
+            self.line.push_str(&self.waiting);
+        }
+    }
+
     /// Call once per stereo frame, after it is processed, with the frame count so far.
     /// Sends `READY=1` the first time, then watchdog pings and status lines when due.
     pub fn frame(&mut self, now: Instant, frames: u64) {
@@ -183,7 +249,12 @@ impl Service {
             self.ready = true;
             self.last_ping = Some(now);
             self.status_at = Some((now, frames));
-            self.send("READY=1\nSTATUS=tracking");
+            self.line.clear();
+            self.line.push_str("READY=1\nSTATUS=tracking");
+            self.push_waiting();
+            if let Some(n) = &self.notify {
+                let _ = n.send(&self.line);
+            }
             return;
         }
         if let Some(every) = self.watchdog {
@@ -204,6 +275,7 @@ impl Service {
                     self.line,
                     "STATUS=tracking: {fps:.1} fps, {frames} stereo frames"
                 );
+                self.push_waiting();
                 if let Some(n) = &self.notify {
                     let _ = n.send(&self.line);
                 }

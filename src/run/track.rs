@@ -26,6 +26,10 @@ use super::Error;
 #[derive(Clone, Debug)]
 pub struct TrackOptions {
     pub config: PathBuf,
+    /// `--colors`: a colours file laid over the config's marker colours, and where the
+    /// setup page's Save writes (the config is then never written). See
+    /// [`Config::apply_colors`].
+    pub colors: Option<PathBuf>,
     pub trace: Option<PathBuf>,
     pub angles: Option<PathBuf>,
     pub seed: u64,
@@ -48,6 +52,7 @@ impl TrackOptions {
     pub fn new(config: impl Into<PathBuf>) -> TrackOptions {
         TrackOptions {
             config: config.into(),
+            colors: None,
             trace: None,
             angles: None,
             seed: crate::pipeline::DEFAULT_SEED,
@@ -411,18 +416,40 @@ pub const PARK_TIMEOUT: Duration = Duration::from_secs(10);
 impl Run {
     /// Loads everything and creates the output files. Warnings go to `log`.
     pub fn start(opts: &TrackOptions, log: &mut dyn Write) -> Result<Run, Error> {
+        Run::start_with(opts, log, &mut Service::inert())
+    }
+
+    /// [`Run::start`], telling `service` once the config, calibration and sources are
+    /// loaded ([`Service::loaded`]); until then a stop signal exits at once.
+    pub fn start_with(
+        opts: &TrackOptions,
+        log: &mut dyn Write,
+        service: &mut Service,
+    ) -> Result<Run, Error> {
         let Setup {
-            config,
+            mut config,
             calibration,
             source,
             warnings,
         } = setup(&opts.config)?;
+        service.loaded();
+        if let Some(c) = &opts.colors {
+            config.apply_colors(c)?;
+        }
         // Everything that can fail is opened before any warning is printed, so a bad
         // output or file is the one line a user sees.
         let mut out_configs = config.outputs.clone();
         out_configs.extend(opts.outputs.iter().map(|s| OutputConfig::from_spec(s)));
         let outputs = Outputs::open(&out_configs, &config.servos)
             .map_err(|m| Error::Setup(blame_output(&m, &config, &opts.outputs)))?;
+        check_servos_used(&config, &outputs)?;
+        if let (Some(t), Some(a)) = (&opts.trace, &opts.angles) {
+            if csv::is_stdout(t) && csv::is_stdout(a) {
+                return Err(Error::Setup(
+                    "--trace - and --angles -: only one of them can go to standard output".into(),
+                ));
+            }
+        }
         let trace = match &opts.trace {
             Some(p) => Some(CsvFile::create(p, csv::TRACE_HEADER)?),
             None => None,
@@ -459,7 +486,10 @@ impl Run {
                     (config.left.width, config.left.height),
                     (config.right.width, config.right.height),
                 ],
-                opts.config.clone(),
+                match &opts.colors {
+                    Some(c) => page::SaveTarget::Colors(c.clone()),
+                    None => page::SaveTarget::Config(opts.config.clone()),
+                },
                 log,
             )?),
             None => None,
@@ -611,15 +641,16 @@ impl Run {
         self.page.as_ref().map(|p| p.addr())
     }
 
-    /// With `--http`: keeps the page up for the hold time after the last frame.
-    fn hold_page(&mut self) {
+    /// With `--http`: keeps the page up for the hold time after the last frame, or until
+    /// `stop` is set.
+    fn hold_page(&mut self, stop: &AtomicBool) {
         if let Some(p) = self.page.as_mut() {
             let counts = RunCounts {
                 frame: self.summary.frames.saturating_sub(1),
                 packets: self.summary.packets,
             };
             let t = Instant::now();
-            p.hold(&mut self.pipeline, counts, self.hold);
+            p.hold(&mut self.pipeline, counts, self.hold, stop);
             self.held = t.elapsed();
         }
     }
@@ -627,6 +658,45 @@ impl Run {
     /// Live counters so far (`None` for dumps).
     pub fn live(&self) -> Option<LiveStats> {
         self.source.live()
+    }
+
+    /// What the run waits for, as bits: output `i` (bit `i`) whose serial port is not
+    /// there or whose host has not resolved, and the left (bit 8) and right (bit 9) live
+    /// camera while down. Cheap enough for every frame (an atomic per output, the live
+    /// counters' lock).
+    pub fn waiting_bits(&self) -> u32 {
+        let mut bits = 0;
+        for i in 0..self.outputs.len() {
+            if self.outputs.is_waiting(i) {
+                bits |= 1 << i;
+            }
+        }
+        if let Some(l) = self.source.live() {
+            for (k, c) in l.cameras.iter().enumerate() {
+                if !c.up {
+                    bits |= 1 << (8 + k);
+                }
+            }
+        }
+        bits
+    }
+
+    /// [`Run::waiting_bits`] in words: `output[0] (serial:/dev/ttyUSB0@115200:native),
+    /// left camera` (empty when nothing is waited for).
+    pub fn waiting_text(&self, bits: u32) -> String {
+        let mut parts: Vec<String> = (0..self.outputs.len())
+            .filter(|i| bits & (1 << i) != 0)
+            .map(|i| match self.outputs.spec(i) {
+                Some(spec) => format!("output[{i}] ({spec})"),
+                None => format!("output[{i}]"),
+            })
+            .collect();
+        for (k, side) in ["left", "right"].into_iter().enumerate() {
+            if bits & (1 << (8 + k)) != 0 {
+                parts.push(format!("{side} camera"));
+            }
+        }
+        parts.join(", ")
     }
 
     fn flush(&mut self) -> Result<(), Error> {
@@ -665,23 +735,38 @@ pub fn track_until(
             }
         }
     }
-    end_run(run, result, stop.load(Ordering::Relaxed), log)
+    end_run(run, result, stop, log)
 }
 
 /// [`track`], telling `service` about every frame (sd_notify watchdog and status) and
-/// stopping when it asks (SIGTERM/SIGINT). However the loop ends, the servo rigs are sent
+/// stopping when it asks (SIGTERM/SIGINT/SIGHUP). However the loop ends, the servo rigs are sent
 /// to neutral and the files flushed.
 pub fn track_with(
     opts: &TrackOptions,
     log: &mut dyn Write,
     service: &mut Service,
 ) -> Result<TrackSummary, Error> {
-    let mut run = Run::start(opts, log)?;
+    let mut run = Run::start_with(opts, log, service)?;
     let limit = opts.max_frames.unwrap_or(u64::MAX);
     let mut result = Ok(());
+    let mut waiting = 0;
     while run.summary.frames < limit && !service.stop_requested() {
         match run.step() {
-            Ok(true) => service.frame(Instant::now(), run.summary.frames),
+            Ok(true) => {
+                // A device or host absent at start (or gone) is waited for while the run
+                // goes on; the service's status says which, and the log when that changes.
+                let now_waiting = run.waiting_bits();
+                if now_waiting != waiting {
+                    let text = run.waiting_text(now_waiting);
+                    let up = run.waiting_text(waiting & !now_waiting);
+                    if !up.is_empty() {
+                        log::info!("up now: {up}");
+                    }
+                    service.waiting(&text);
+                    waiting = now_waiting;
+                }
+                service.frame(Instant::now(), run.summary.frames)
+            }
             Ok(false) => break,
             Err(e) => {
                 result = Err(e);
@@ -694,8 +779,8 @@ pub fn track_with(
         (Err(_), false) => "error",
         (Ok(()), false) => "end of input",
     });
-    let stopped = service.stop_requested();
-    end_run(run, result, stopped, log)
+    let stop = service.stop_flag().clone();
+    end_run(run, result, &stop, log)
 }
 
 /// The clean end of a run: servo rigs to neutral, files flushed (also after an error),
@@ -703,7 +788,7 @@ pub fn track_with(
 fn end_run(
     mut run: Run,
     result: Result<(), Error>,
-    stopped: bool,
+    stop: &AtomicBool,
     log: &mut dyn Write,
 ) -> Result<TrackSummary, Error> {
     if !run.park() {
@@ -715,11 +800,33 @@ fn end_run(
     let flushed = run.flush();
     result?;
     flushed?;
-    // With --http, keep the page up a while after the last frame (not after a signal).
-    if !stopped {
-        run.hold_page();
+    // With --http, keep the page up a while after the last frame (not after a signal,
+    // and a signal during the hold ends it).
+    if !stop.load(Ordering::Relaxed) {
+        run.hold_page(stop);
     }
     run.finish()
+}
+
+/// `[[servo]]` tables with no servo output to drive them are an error: they would do
+/// nothing, and a rig whose servo output was left out by mistake would start silently.
+fn check_servos_used(config: &Config, outputs: &Outputs) -> Result<(), Error> {
+    let servo_output = (0..outputs.len()).any(|i| {
+        matches!(
+            outputs.spec(i),
+            Some(crate::link::OutputSpec::Serial { protocol, .. })
+                if *protocol != crate::link::SerialProtocol::Native
+        )
+    });
+    if config.servos.is_empty() || servo_output {
+        return Ok(());
+    }
+    Err(Error::Setup(format!(
+        "{}: servo: {} [[servo]] table(s) but no servo output to drive them; add an \
+         [[output]] (or --out) serial:PATH:maestro|ssc32|feetech, or remove the tables",
+        config.path.display(),
+        config.servos.len()
+    )))
 }
 
 /// Names the origin of an output error: `output[i]` is the config's table `i`, or for
