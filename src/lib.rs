@@ -35,6 +35,7 @@
 //! (see `tests/no_alloc.rs`). Time and randomness come from outside: the same dump and
 //! seed give byte-identical output.
 
+pub mod calib;
 pub mod color;
 pub mod config;
 pub mod frame;

@@ -1,0 +1,4 @@
+//! Wand calibration (in progress).
+pub mod bundle;
+pub mod detect;
+pub mod geometry;
