@@ -291,9 +291,19 @@ fn linearise(
                 let (rho, weight) = huber(r.length(), s.huber_px);
                 total += rho;
                 // ∂p/∂x (the camera's rotation) and ∂p/∂ω.
-                let rot = if k == 0 { DMat3::IDENTITY } else { rig.rotation };
+                let rot = if k == 0 {
+                    DMat3::IDENTITY
+                } else {
+                    rig.rotation
+                };
                 let sign = if b == 0 { -1.0 } else { 1.0 };
-                let dx = [DVec3::X, DVec3::Y, DVec3::Z, e1 * (sign * h), e2 * (sign * h)];
+                let dx = [
+                    DVec3::X,
+                    DVec3::Y,
+                    DVec3::Z,
+                    e1 * (sign * h),
+                    e2 * (sign * h),
+                ];
                 let dp_dw = -skew(rig.rotation * x); // columns: ∂p/∂ωj
                 for row in 0..2 {
                     let dpr = DVec3::from(dp[row]);
@@ -463,8 +473,7 @@ pub fn adjust(
         gp: vec![Vp::zeros(); n],
     };
     let (mut rig, mut wands) = (rig, wands);
-    let mut current =
-        linearise(obs, &rig, &wands, s, &mut lin).ok_or(BundleError::BehindCamera)?;
+    let mut current = linearise(obs, &rig, &wands, s, &mut lin).ok_or(BundleError::BehindCamera)?;
     let mut lambda = 1e-4;
     let mut trial = Vec::with_capacity(n);
     let mut iterations = 0;
@@ -485,7 +494,8 @@ pub fn adjust(
                 let gain = (current - c) / current.max(1e-300);
                 rig = r2;
                 std::mem::swap(&mut wands, &mut trial);
-                current = linearise(obs, &rig, &wands, s, &mut lin).ok_or(BundleError::BehindCamera)?;
+                current =
+                    linearise(obs, &rig, &wands, s, &mut lin).ok_or(BundleError::BehindCamera)?;
                 lambda = (lambda * 0.3).max(1e-10);
                 if gain < 1e-10 {
                     break;
@@ -535,7 +545,9 @@ fn covariance_sd(
         }
     }
     let free = s.free.iter().flatten().filter(|&&f| f).count() + 6;
-    let dof = (8 * obs.len()).saturating_sub(WAND_PARAMS * obs.len() + free).max(1);
+    let dof = (8 * obs.len())
+        .saturating_sub(WAND_PARAMS * obs.len() + free)
+        .max(1);
     let var = sum / dof as f64;
     let mut sd = [0.0; CAMERA_PARAMS];
     for (a, v) in sd.iter_mut().enumerate() {

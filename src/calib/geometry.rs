@@ -278,14 +278,7 @@ pub fn ransac_homography(
     seed: u64,
 ) -> Option<Consensus> {
     ransac(
-        left,
-        right,
-        4,
-        threshold,
-        hypotheses,
-        seed,
-        homography,
-        transfer,
+        left, right, 4, threshold, hypotheses, seed, homography, transfer,
     )
 }
 

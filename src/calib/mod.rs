@@ -2,3 +2,4 @@
 pub mod bundle;
 pub mod detect;
 pub mod geometry;
+pub mod world;

@@ -31,12 +31,16 @@
 //! | `cross`     | 130    | 2.0   | 1    | hands come in front of the body (20..50), then move vertically in opposite directions 0.068 m apart, passing every 20 frames (60, 80, ...) about 18 px apart (1.1 diameters, a ~2 px gap); forearms never cross |
 //! | `occlusion` | 90     | 2.0   | 1    | a board slides in front of the right hand (20..34), parks, slides out (41..55); the hand is wholly hidden in both cameras in frames 33..=42 |
 //!
+//! The `wand` recording for `calibrate` (a calibration wand waved, then held upright) is its
+//! own spec and renderer over the same raster and cameras: see [`wand`].
+//!
 //! Determinism: the same spec gives the same bytes on every CPU. Only IEEE `+ - * / sqrt`,
 //! `floor` and a polynomial sine are used, the noise is PCG32 seeded per frame and camera,
 //! and a frame does not depend on which frames were rendered before it.
 
 mod motion;
 mod raster;
+pub mod wand;
 pub mod yuyv;
 
 use std::fmt::Write as _;
