@@ -162,6 +162,10 @@ fn tangent_basis(d: DVec3) -> (DVec3, DVec3) {
 /// Ball detections of one frame: `px[camera][ball]`, camera 0 left, ball 0 the lower.
 pub type Observation = [[DVec2; 2]; 2];
 
+/// Each detection's standard deviation, pixels (`[camera][ball]`): residuals are divided by
+/// it, so a ball smeared by motion counts less than a sharp one.
+pub type Sigmas = [[f64; 2]; 2];
+
 /// What the adjustment estimates and how it weighs.
 #[derive(Clone, Copy, Debug)]
 pub struct Settings {
@@ -177,7 +181,7 @@ pub struct Settings {
     pub principal_prior: [(DVec2, f64); 2],
     /// σ of a zero-mean prior on `k1` and `k2` (large: only guards against drifting).
     pub distortion_prior: f64,
-    /// Huber's threshold, pixels.
+    /// Huber's threshold, in units of each detection's σ.
     pub huber_px: f64,
     pub max_iterations: usize,
 }
@@ -239,14 +243,20 @@ fn prior_cost(rig: &Rig, s: &Settings) -> f64 {
 }
 
 /// The robust cost, or `None` if a ball is behind a camera.
-fn cost(obs: &[Observation], rig: &Rig, wands: &[Wand], s: &Settings) -> Option<f64> {
+fn cost(
+    obs: &[Observation],
+    sig: &[Sigmas],
+    rig: &Rig,
+    wands: &[Wand],
+    s: &Settings,
+) -> Option<f64> {
     let mut c = prior_cost(rig, s);
-    for (o, w) in obs.iter().zip(wands) {
+    for ((o, sg), w) in obs.iter().zip(sig).zip(wands) {
         let balls = w.balls(s.length);
         for (k, view) in o.iter().enumerate() {
             for (b, &seen) in view.iter().enumerate() {
                 let px = rig.project(k, balls[b])?;
-                c += huber(px.distance(seen), s.huber_px).0;
+                c += huber(px.distance(seen) / sg[k][b], s.huber_px).0;
             }
         }
     }
@@ -269,6 +279,7 @@ pub fn residuals(o: &Observation, rig: &Rig, w: &Wand, length: f64) -> [[DVec2; 
 
 fn linearise(
     obs: &[Observation],
+    sig: &[Sigmas],
     rig: &Rig,
     wands: &[Wand],
     s: &Settings,
@@ -277,7 +288,7 @@ fn linearise(
     lin.u = Mc::zeros();
     lin.g = Vc::zeros();
     let mut total = 0.0;
-    for (i, (o, w)) in obs.iter().zip(wands).enumerate() {
+    for (i, ((o, sg), w)) in obs.iter().zip(sig).zip(wands).enumerate() {
         let (e1, e2) = tangent_basis(w.direction);
         let h = 0.5 * s.length;
         let balls = w.balls(s.length);
@@ -287,8 +298,11 @@ fn linearise(
                 let x = balls[b];
                 let p = rig.to_camera(k, x);
                 let (px, dp, dl) = rig.lens[k].project_jac(p)?;
-                let r = px - seen;
+                // Residuals in units of the detection's σ.
+                let inv = 1.0 / sg[k][b];
+                let r = (px - seen) * inv;
                 let (rho, weight) = huber(r.length(), s.huber_px);
+                let weight = weight * inv * inv;
                 total += rho;
                 // ∂p/∂x (the camera's rotation) and ∂p/∂ω.
                 let rot = if k == 0 {
@@ -321,7 +335,7 @@ fn linearise(
                     for (j, d) in dx.iter().enumerate() {
                         jp[j] = dpr.dot(rot * *d);
                     }
-                    let res = r[row];
+                    let res = r[row] * sg[k][b];
                     // U and g over the non-zero columns only.
                     let nz: &[usize] = if k == 0 {
                         &[0, 1, 2, 3, 4, 5]
@@ -457,12 +471,13 @@ fn apply(rig: &Rig, wands: &[Wand], dc: &Vc, dp: &[Vp], out: &mut Vec<Wand>) -> 
 /// docs.
 pub fn adjust(
     obs: &[Observation],
+    sig: &[Sigmas],
     rig: Rig,
     wands: Vec<Wand>,
     s: &Settings,
 ) -> Result<Adjusted, BundleError> {
     let n = obs.len();
-    if n < 8 || wands.len() != n {
+    if n < 8 || wands.len() != n || sig.len() != n {
         return Err(BundleError::TooFewFrames);
     }
     let mut lin = Linear {
@@ -473,7 +488,8 @@ pub fn adjust(
         gp: vec![Vp::zeros(); n],
     };
     let (mut rig, mut wands) = (rig, wands);
-    let mut current = linearise(obs, &rig, &wands, s, &mut lin).ok_or(BundleError::BehindCamera)?;
+    let mut current =
+        linearise(obs, sig, &rig, &wands, s, &mut lin).ok_or(BundleError::BehindCamera)?;
     let mut lambda = 1e-4;
     let mut trial = Vec::with_capacity(n);
     let mut iterations = 0;
@@ -489,13 +505,13 @@ pub fn adjust(
         };
         solved_once = true;
         let r2 = apply(&rig, &wands, &dc, &dp, &mut trial);
-        match cost(obs, &r2, &trial, s) {
+        match cost(obs, sig, &r2, &trial, s) {
             Some(c) if c < current => {
                 let gain = (current - c) / current.max(1e-300);
                 rig = r2;
                 std::mem::swap(&mut wands, &mut trial);
-                current =
-                    linearise(obs, &rig, &wands, s, &mut lin).ok_or(BundleError::BehindCamera)?;
+                current = linearise(obs, sig, &rig, &wands, s, &mut lin)
+                    .ok_or(BundleError::BehindCamera)?;
                 lambda = (lambda * 0.3).max(1e-10);
                 if gain < 1e-10 {
                     break;
@@ -512,7 +528,7 @@ pub fn adjust(
     if !solved_once {
         return Err(BundleError::Singular);
     }
-    let sd = covariance_sd(obs, &rig, &wands, s, &mut lin);
+    let sd = covariance_sd(obs, sig, &rig, &wands, s, &mut lin);
     Ok(Adjusted {
         rig,
         wands,
@@ -525,20 +541,21 @@ pub fn adjust(
 /// Standard deviations of the camera-side unknowns at the solution (see [`Adjusted::sd`]).
 fn covariance_sd(
     obs: &[Observation],
+    sig: &[Sigmas],
     rig: &Rig,
     wands: &[Wand],
     s: &Settings,
     lin: &mut Linear,
 ) -> Option<[f64; CAMERA_PARAMS]> {
-    linearise(obs, rig, wands, s, lin)?;
+    linearise(obs, sig, rig, wands, s, lin)?;
     let (sm, _, _) = reduce(lin, 0.0)?;
     let inv = sm.cholesky()?.inverse();
-    // Residual variance per coordinate from the weighted squared errors.
+    // Residual variance (in σ units) from the weighted squared errors.
     let mut sum = 0.0;
-    for (o, w) in obs.iter().zip(wands) {
-        for view in residuals(o, rig, w, s.length) {
-            for r in view {
-                let e = r.length();
+    for ((o, sg), w) in obs.iter().zip(sig).zip(wands) {
+        for (k, view) in residuals(o, rig, w, s.length).iter().enumerate() {
+            for (b, r) in view.iter().enumerate() {
+                let e = r.length() / sg[k][b];
                 let (_, weight) = huber(e, s.huber_px);
                 sum += weight * e * e;
             }
@@ -678,7 +695,8 @@ mod tests {
                 direction: (w.direction + DVec3::splat(0.05)).normalize(),
             })
             .collect();
-        let a = adjust(&obs, start, noisy, &settings()).unwrap();
+        let sig = vec![[[1.0; 2]; 2]; obs.len()];
+        let a = adjust(&obs, &sig, start, noisy, &settings()).unwrap();
         for k in 0..2 {
             let (got, want) = (a.rig.lens[k], truth.lens[k]);
             assert!((got.fx / want.fx - 1.0).abs() < 2e-3, "{got:?} {want:?}");

@@ -8,7 +8,7 @@
 //! ±63° and every azimuth (so its known length is seen in every direction and at every
 //! depth, which is what fixes the focal lengths); then it eases over [`EASE_FRAMES`] frames
 //! into the hold — upright within a few degrees, the lower ball at `hold_lower` — and stays
-//! there, with a 0.2 mm tremor, for the last `hold_frames` frames.
+//! there, with a hand's tremor ([`TREMOR_M`]), for the last `hold_frames` frames.
 //!
 //! The rig is a [`WandRig`]: by default exactly the person scenes' cameras
 //! ([`WandRig::presets`]), or another focal length, principal point, distortion, baseline,
@@ -42,6 +42,9 @@ pub const LENGTH: f64 = 0.40;
 pub const LOWER_COLOR: [u8; 3] = [0xd0, 0x30, 0x6a];
 /// The upper ball's colour (a light blue).
 pub const UPPER_COLOR: [u8; 3] = [0x2f, 0x8a, 0xd0];
+/// Amplitude of the hand's tremor during the hold, metres, per axis (the hold's mean pose is
+/// the exact one to a few hundredths of a millimetre).
+pub const TREMOR_M: f64 = 0.0008;
 /// Frames of the ease from the waving into the hold.
 pub const EASE_FRAMES: usize = 20;
 
@@ -287,10 +290,10 @@ impl WandSpec {
         let mut c = c0 + (hold_centre - c0) * v;
         let d = (d0 + (hd - d0) * v).normalize();
         if t > n + EASE_FRAMES as f64 {
-            // A hand is never quite still: 0.2 mm of tremor.
+            // A hand is never quite still: about a millimetre of tremor (8-12 Hz).
             let k = t - n - EASE_FRAMES as f64;
             let w = |f: f64| sin_cos(TAU * f * k / 30.0).0;
-            c += DVec3::new(w(7.3), w(5.1), w(9.7)) * 0.0002;
+            c += DVec3::new(w(9.3), w(8.1), w(11.7)) * TREMOR_M;
         }
         (c, d)
     }
@@ -607,10 +610,10 @@ mod tests {
         for f in 200 - spec.hold_frames..200 {
             let t = r.truth(f);
             for b in 0..2 {
-                assert!(t.world[b].distance(last.world[b]) < 0.001, "{f}");
+                assert!(t.world[b].distance(last.world[b]) < 4.0 * TREMOR_M, "{f}");
             }
         }
-        assert!(last.world[0].distance(spec.hold_lower) < 0.001);
+        assert!(last.world[0].distance(spec.hold_lower) < 2.0 * TREMOR_M);
         let up = (last.world[1] - last.world[0]).normalize();
         assert!(up.y > 0.999, "{up}");
         // Exactly the wand's length apart at every frame, and moving while waving.
