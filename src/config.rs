@@ -147,6 +147,10 @@ struct RawConfig {
     output: Vec<OutputConfig>,
     #[serde(default)]
     servo: Vec<ServoConfig>,
+    /// Read by `calibrate` ([`CalibrateConfig`]); a run's config may keep it.
+    #[serde(default)]
+    #[allow(dead_code)]
+    wand: Option<toml::Value>,
 }
 
 #[derive(Deserialize)]
@@ -190,6 +194,39 @@ pub(crate) fn toml_error_line(text: &str, e: &toml::de::Error) -> String {
         }
         None => msg,
     }
+}
+
+/// Checks one `[camera.SIDE]` table; the error is `camera.SIDE.KEY: ...`.
+fn camera_config(base: &Path, side: &str, c: RawCamera) -> Result<CameraConfig, String> {
+    if c.source.trim().is_empty() {
+        return Err(format!("camera.{side}.source: is empty"));
+    }
+    if c.width == 0 || c.width % 2 != 0 || c.width > 8192 {
+        return Err(format!(
+            "camera.{side}.width: {} is not an even number of pixels in 2..=8192",
+            c.width
+        ));
+    }
+    if c.height == 0 || c.height > 8192 {
+        return Err(format!(
+            "camera.{side}.height: {} is not in 1..=8192",
+            c.height
+        ));
+    }
+    if c.fps == 0 || c.fps > 1000 {
+        return Err(format!("camera.{side}.fps: {} is not in 1..=1000", c.fps));
+    }
+    let source = if c.source.starts_with("/dev/") {
+        SourceSpec::Device(PathBuf::from(&c.source))
+    } else {
+        SourceSpec::Dump(resolve(base, &c.source))
+    };
+    Ok(CameraConfig {
+        source,
+        width: c.width,
+        height: c.height,
+        fps: c.fps,
+    })
 }
 
 /// Parses `#rrggbb` (the `#` is optional).
@@ -245,40 +282,7 @@ impl Config {
         let raw: RawConfig = toml::from_str(text).map_err(|e| err(toml_error_line(text, &e)))?;
         let base = path.parent().unwrap_or(Path::new("."));
 
-        let camera = |side: &str, c: RawCamera| -> Result<CameraConfig, ConfigError> {
-            if c.source.trim().is_empty() {
-                return Err(err(format!("camera.{side}.source: is empty")));
-            }
-            if c.width == 0 || c.width % 2 != 0 || c.width > 8192 {
-                return Err(err(format!(
-                    "camera.{side}.width: {} is not an even number of pixels in 2..=8192",
-                    c.width
-                )));
-            }
-            if c.height == 0 || c.height > 8192 {
-                return Err(err(format!(
-                    "camera.{side}.height: {} is not in 1..=8192",
-                    c.height
-                )));
-            }
-            if c.fps == 0 || c.fps > 1000 {
-                return Err(err(format!(
-                    "camera.{side}.fps: {} is not in 1..=1000",
-                    c.fps
-                )));
-            }
-            let source = if c.source.starts_with("/dev/") {
-                SourceSpec::Device(PathBuf::from(&c.source))
-            } else {
-                SourceSpec::Dump(resolve(base, &c.source))
-            };
-            Ok(CameraConfig {
-                source,
-                width: c.width,
-                height: c.height,
-                fps: c.fps,
-            })
-        };
+        let camera = |side: &str, c: RawCamera| camera_config(base, side, c).map_err(err);
         let left = camera("left", raw.camera.left)?;
         let right = camera("right", raw.camera.right)?;
 
@@ -359,6 +363,193 @@ impl Config {
             smoothing: raw.smoothing,
             outputs: raw.output,
             servos: raw.servo,
+        })
+    }
+}
+
+/// The `[wand]` table `calibrate` reads:
+///
+/// ```toml
+/// [wand]
+/// length = 0.40                      # metres between the two ball centres, 0.05..=5
+/// colors = ["#d0306a", "#2f8ad0"]    # sRGB of the balls; the first is the lower one in the hold
+/// focal_px = 620.0                   # optional: a focal-length guess, pixels at the camera width
+/// hold_frames = 30                   # optional: fewest still frames of the final hold (>= 10)
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct WandConfig {
+    pub length_m: f64,
+    pub colors: [[u8; 3]; 2],
+    pub focal_px: Option<f64>,
+    pub hold_frames: usize,
+}
+
+/// What `calibrate` needs from a config: the two cameras (as for `track`) and `[wand]`.
+/// The other tables of a run's config may be there too and are not read.
+#[derive(Clone, Debug)]
+pub struct CalibrateConfig {
+    pub path: PathBuf,
+    pub left: CameraConfig,
+    pub right: CameraConfig,
+    pub wand: WandConfig,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCalibrateConfig {
+    camera: RawCameras,
+    wand: Option<toml::Table>,
+    // A run's tables, accepted so one file serves both commands.
+    calibration: Option<toml::Value>,
+    tracker: Option<toml::Value>,
+    stereo: Option<toml::Value>,
+    marker: Option<toml::Value>,
+    smoothing: Option<toml::Value>,
+    output: Option<toml::Value>,
+    servo: Option<toml::Value>,
+}
+
+/// A TOML value as written, for messages (the crate's Display is not built in).
+fn show(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => format!("{s:?}"),
+        toml::Value::Integer(i) => i.to_string(),
+        toml::Value::Float(f) => f.to_string(),
+        toml::Value::Boolean(b) => b.to_string(),
+        toml::Value::Datetime(_) => "a date".into(),
+        toml::Value::Array(a) => {
+            let items: Vec<String> = a.iter().map(show).collect();
+            format!("[{}]", items.join(", "))
+        }
+        toml::Value::Table(_) => "a table".into(),
+    }
+}
+
+/// `[wand]` keys, checked by hand so that every error names its key.
+fn wand_config(t: &toml::Table) -> Result<WandConfig, String> {
+    const KEYS: [&str; 4] = ["length", "colors", "focal_px", "hold_frames"];
+    if let Some(k) = t.keys().find(|k| !KEYS.contains(&k.as_str())) {
+        return Err(format!(
+            "wand.{k}: unknown key; [wand] has {}",
+            KEYS.join(", ")
+        ));
+    }
+    let number = |key: &str, v: &toml::Value| -> Result<f64, String> {
+        match v {
+            toml::Value::Float(f) => Ok(*f),
+            toml::Value::Integer(i) => Ok(*i as f64),
+            other => Err(format!("wand.{key}: {} is not a number", show(other))),
+        }
+    };
+    let length_m = match t.get("length") {
+        None => {
+            return Err(
+                "wand.length: is missing (the distance between the ball centres, metres)".into(),
+            )
+        }
+        Some(v) => number("length", v)?,
+    };
+    if !(length_m.is_finite() && (0.05..=5.0).contains(&length_m)) {
+        return Err(format!(
+            "wand.length: {length_m} is not a length in metres in 0.05..=5 (the distance \
+             between the ball centres, e.g. 0.40)"
+        ));
+    }
+    let colors = match t.get("colors") {
+        None => {
+            return Err("wand.colors: is missing (two sRGB colours, the lower ball's first)".into())
+        }
+        Some(toml::Value::Array(a)) if a.len() == 2 => {
+            let mut out = [[0u8; 3]; 2];
+            for (i, v) in a.iter().enumerate() {
+                out[i] = v.as_str().and_then(parse_hex_color).ok_or_else(|| {
+                    format!(
+                        "wand.colors[{i}]: {} is not an sRGB hex colour like \"#d0306a\"",
+                        show(v)
+                    )
+                })?;
+            }
+            out
+        }
+        Some(v) => {
+            return Err(format!(
+                "wand.colors: {} is not two colours like [\"#d0306a\", \"#2f8ad0\"]",
+                show(v)
+            ))
+        }
+    };
+    if colors[0] == colors[1] {
+        return Err("wand.colors: the two balls need different colours".into());
+    }
+    let focal_px = match t.get("focal_px") {
+        None => None,
+        Some(v) => {
+            let f = number("focal_px", v)?;
+            if !(f.is_finite() && f > 0.0) {
+                return Err(format!(
+                    "wand.focal_px: {f} must be a positive number of pixels"
+                ));
+            }
+            Some(f)
+        }
+    };
+    let hold_frames = match t.get("hold_frames") {
+        None => crate::calib::MIN_HOLD_FRAMES,
+        Some(toml::Value::Integer(n)) if (10..=100_000).contains(n) => *n as usize,
+        Some(v) => {
+            return Err(format!(
+                "wand.hold_frames: {} is not a whole number in 10..=100000",
+                show(v)
+            ))
+        }
+    };
+    Ok(WandConfig {
+        length_m,
+        colors,
+        focal_px,
+        hold_frames,
+    })
+}
+
+impl CalibrateConfig {
+    /// Reads and validates the cameras and `[wand]` of a config file.
+    pub fn load(path: &Path) -> Result<CalibrateConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            message: format!("cannot read: {e}"),
+        })?;
+        CalibrateConfig::parse(path, &text)
+    }
+
+    /// Parses config text; `path` names the file in errors and anchors relative paths.
+    pub fn parse(path: &Path, text: &str) -> Result<CalibrateConfig, ConfigError> {
+        let err = |message: String| ConfigError {
+            file: path.to_path_buf(),
+            message,
+        };
+        let raw: RawCalibrateConfig =
+            toml::from_str(text).map_err(|e| err(toml_error_line(text, &e)))?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let left = camera_config(base, "left", raw.camera.left).map_err(err)?;
+        let right = camera_config(base, "right", raw.camera.right).map_err(err)?;
+        let wand = raw.wand.ok_or_else(|| {
+            err("wand: section [wand] is missing (length and colors of the wand's balls)".into())
+        })?;
+        let wand = wand_config(&wand).map_err(err)?;
+        let _ = (
+            raw.calibration,
+            raw.tracker,
+            raw.stereo,
+            raw.marker,
+            raw.smoothing,
+            raw.output,
+            raw.servo,
+        );
+        Ok(CalibrateConfig {
+            path: path.to_path_buf(),
+            left,
+            right,
+            wand,
         })
     }
 }
@@ -698,6 +889,98 @@ particles = 50
             .unwrap_err()
             .to_string();
         assert!(e.contains("smoothing.min_cutoff"), "{e}");
+    }
+
+    const WAND: &str = r##"
+[camera.left]
+source = "left.yuv"
+width = 640
+height = 480
+fps = 30
+[camera.right]
+source = "/dev/video2"
+width = 640
+height = 480
+fps = 30
+[wand]
+length = 0.4
+colors = ["#d0306a", "#2f8ad0"]
+"##;
+
+    #[test]
+    fn wand_configs_are_read_and_checked() {
+        let c = CalibrateConfig::parse(Path::new("/cfg/wand.toml"), WAND).unwrap();
+        assert_eq!(c.wand.length_m, 0.4);
+        assert_eq!(c.wand.colors, [[0xd0, 0x30, 0x6a], [0x2f, 0x8a, 0xd0]]);
+        assert_eq!(c.wand.hold_frames, crate::calib::MIN_HOLD_FRAMES);
+        assert_eq!(
+            c.right.source,
+            SourceSpec::Device(PathBuf::from("/dev/video2"))
+        );
+        // A run's config with a [wand] table serves both commands.
+        let both = format!("{GOOD}[wand]\nlength = 1\ncolors = [\"#ff0000\", \"#0000ff\"]\n");
+        assert!(parse(&both).is_ok());
+        assert_eq!(
+            CalibrateConfig::parse(Path::new("/c.toml"), &both)
+                .unwrap()
+                .wand
+                .length_m,
+            1.0
+        );
+        for (from, to, want) in [
+            (
+                "length = 0.4",
+                "length = \"forty\"",
+                "wand.length: \"forty\" is not a number",
+            ),
+            (
+                "length = 0.4",
+                "length = -0.4",
+                "wand.length: -0.4 is not a length",
+            ),
+            ("length = 0.4\n", "", "wand.length: is missing"),
+            (
+                "\"#2f8ad0\"",
+                "\"#d0306a\"",
+                "wand.colors: the two balls need different",
+            ),
+            (
+                "\"#2f8ad0\"",
+                "\"blue\"",
+                "wand.colors[1]: \"blue\" is not an sRGB",
+            ),
+            (
+                ", \"#2f8ad0\"",
+                "",
+                "wand.colors: [\"#d0306a\"] is not two colours",
+            ),
+            ("length = 0.4", "lenght = 0.4", "wand.lenght: unknown key"),
+            (
+                "length = 0.4",
+                "length = 0.4\nfocal_px = 0",
+                "wand.focal_px: 0 must be",
+            ),
+            (
+                "length = 0.4",
+                "length = 0.4\nhold_frames = 3",
+                "wand.hold_frames: 3",
+            ),
+            ("[wand]", "[wandd]", "wandd"),
+            ("width = 640", "width = 641", "camera.left.width"),
+        ] {
+            let e =
+                CalibrateConfig::parse(Path::new("/cfg/wand.toml"), &WAND.replacen(from, to, 1))
+                    .unwrap_err()
+                    .to_string();
+            assert!(e.starts_with("/cfg/wand.toml: "), "{e}");
+            assert!(e.contains(want), "want {want:?} in: {e}");
+            assert!(!e.contains('\n'), "{e}");
+        }
+        let no_wand = WAND.split("[wand]").next().unwrap();
+        let e = CalibrateConfig::parse(Path::new("/c.toml"), no_wand)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("wand: section [wand] is missing"), "{e}");
     }
 
     #[test]

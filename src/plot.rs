@@ -28,7 +28,7 @@ use crate::track::{MarkerState, MarkerView};
 /// DejaVu Sans 2.37 (Debian's fonts-dejavu-core; licence in assets/fonts/DejaVu-LICENSE).
 static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 /// The family name plots ask for.
-const FAMILY: &str = "sans-serif";
+pub(crate) const FAMILY: &str = "sans-serif";
 
 /// Default figure size, px.
 pub const DEFAULT_SIZE: (u32, u32) = (1280, 920);
@@ -141,7 +141,7 @@ impl Recorder {
 }
 
 /// Registers the bundled font with plotters (once per process).
-fn register_font() {
+pub(crate) fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // The font is a fixed, known-good file; a failure here would be a build defect

@@ -249,7 +249,6 @@ impl BallDetector {
         let start = Disk {
             centre: DVec2::new(f64::from(b.cx) / 256.0, f64::from(b.cy) / 256.0),
             radius: (f64::from(b.area) / std::f64::consts::PI).sqrt().max(1.5),
-            elongation: 0.0,
             smear_px: 0.0,
         };
         let disk = win.coverage(start)?;
@@ -271,9 +270,6 @@ const BLACK: [f32; 3] = [16.0, 128.0, 128.0];
 struct Disk {
     centre: DVec2,
     radius: f64,
-    /// `sqrt(λ1 / λ2) - 1` of the coverage's second moments: 0 for a round ball, more for
-    /// one smeared by motion.
-    elongation: f64,
     /// See [`Ball::smear_px`].
     smear_px: f64,
 }
@@ -423,7 +419,6 @@ impl Window<'_> {
             disk = Disk {
                 centre: c,
                 radius: ((sw - band + band / kept) / std::f64::consts::PI).sqrt(),
-                elongation: (l1 / l2).sqrt() - 1.0,
                 smear_px: (12.0 * (l1 - l2 - CHROMA_SPREAD_PX2)).max(0.0).sqrt(),
             };
         }

@@ -44,6 +44,7 @@
 pub mod bundle;
 pub mod detect;
 pub mod geometry;
+pub mod plot;
 pub mod world;
 
 use std::fmt;

@@ -84,6 +84,38 @@ pub enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Calibrate both cameras from a wand recording: a stick with two balls of known colours
+    /// a known length apart, waved through the volume, then held upright and still.
+    ///
+    /// The config has [camera.left], [camera.right] (dumps or V4L2 devices, as for track)
+    /// and [wand] (length, colors; see README). Writes CALIBRATION.toml in the world frame
+    /// of the final hold: origin the lower ball, +Y along the wand, +Z toward the cameras.
+    Calibrate {
+        /// The config with the cameras and the [wand] table.
+        #[arg(long)]
+        config: PathBuf,
+        /// Write the calibration here (an existing file is replaced only on success).
+        #[arg(
+            long,
+            value_name = "CALIBRATION.toml",
+            required_unless_present = "verify"
+        )]
+        out: Option<PathBuf>,
+        /// Instead, measure this calibration against the recording (wand length,
+        /// reprojection error); exits non-zero if it no longer fits.
+        #[arg(long, value_name = "CALIBRATION.toml", conflicts_with = "out")]
+        verify: Option<PathBuf>,
+        /// Read this many seconds (needed for live devices; for dumps, the first
+        /// seconds x fps frames).
+        #[arg(long, value_name = "N")]
+        seconds: Option<f64>,
+        /// Plot each camera's detections coloured by reprojection error to this PNG.
+        #[arg(long, value_name = "FILE.png")]
+        plot: Option<PathBuf>,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// Propose marker colours from a T-pose frame and print them as TOML marker tables;
     /// warn about colours that will fail.
     Teach {
@@ -150,7 +182,8 @@ pub enum Command {
     },
     /// Render a synthetic stereo recording (dumps, calibration, config, truth.csv).
     Render {
-        /// Scene to render (tpose, arms, swing, cross, occlusion).
+        /// Scene to render (tpose, arms, swing, cross, occlusion; or wand, a wand
+        /// recording for calibrate).
         #[arg(long)]
         scene: String,
         /// Output folder.
@@ -273,6 +306,36 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             };
             teach(&opts, &mut std::io::stdout(), &mut std::io::stderr())?;
         }
+        Command::Calibrate {
+            config,
+            out,
+            verify,
+            seconds,
+            plot,
+            quiet,
+        } => {
+            if let Some(s) = seconds {
+                if !(s.is_finite() && s > 0.0 && s <= 86_400.0) {
+                    return Err(format!("--seconds {s}: give 0 to 86400 seconds").into());
+                }
+            }
+            let opts = super::calibrate::CalibrateOptions {
+                config,
+                out,
+                verify,
+                seconds,
+                plot,
+                progress: !quiet && std::io::stderr().is_terminal(),
+            };
+            let stop = service::stop_on_signals()
+                .map_err(|e| Error::Setup(format!("cannot handle SIGTERM/SIGINT: {e}")))?;
+            super::calibrate::calibrate(
+                &opts,
+                &mut std::io::stdout(),
+                &mut std::io::stderr(),
+                &stop,
+            )?;
+        }
         Command::Demo { dir, scene, frames } => {
             let mut spec = demo::preset(&scene)?;
             if let Some(n) = frames {
@@ -290,6 +353,25 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             noise,
             seed,
         } => {
+            if scene == crate::scene::wand::NAME {
+                let mut spec = crate::scene::wand::preset();
+                if width.is_some() || height.is_some() {
+                    let (w, h) = (width.unwrap_or(spec.width), height.unwrap_or(spec.height));
+                    spec = spec.with_size(w, h);
+                }
+                if let Some(n) = frames {
+                    spec.frames = n.max(1);
+                }
+                if let Some(n) = noise {
+                    spec.noise = n;
+                }
+                if let Some(s) = seed {
+                    spec.seed = s;
+                }
+                let config = demo::render_wand(&spec, &out)?;
+                println!("{}", config.display());
+                return Ok(());
+            }
             let mut spec = demo::preset(&scene)?;
             if width.is_some() || height.is_some() {
                 let (w, h) = (width.unwrap_or(spec.width), height.unwrap_or(spec.height));

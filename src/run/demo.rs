@@ -17,8 +17,9 @@ use super::Error;
 pub fn preset(name: &str) -> Result<SceneSpec, Error> {
     scene::preset(name).ok_or_else(|| {
         Error::Setup(format!(
-            "--scene: no scene named {name:?}; the scenes are {}",
-            scene::PRESETS.join(", ")
+            "--scene: no scene named {name:?}; the scenes are {} (and {} for render)",
+            scene::PRESETS.join(", "),
+            scene::wand::NAME
         ))
     })
 }
@@ -30,6 +31,21 @@ pub fn render(spec: &SceneSpec, dir: &Path) -> Result<PathBuf, Error> {
         error,
     })?;
     scene::write_recording(spec, dir).map_err(|error| Error::Output {
+        path: dir.to_path_buf(),
+        error,
+    })
+}
+
+/// Renders the `wand` scene into `dir` (a recording for `calibrate`), returning the config
+/// path.
+pub fn render_wand(spec: &scene::wand::WandSpec, dir: &Path) -> Result<PathBuf, Error> {
+    if spec.width == 0 || spec.width % 2 != 0 || spec.height == 0 {
+        return Err(Error::Setup(format!(
+            "--width/--height: {}x{} is not a YUYV size (width even, non-zero)",
+            spec.width, spec.height
+        )));
+    }
+    scene::wand::write_recording(spec, dir).map_err(|error| Error::Output {
         path: dir.to_path_buf(),
         error,
     })

@@ -5,6 +5,7 @@
 //! them and exits non-zero.
 
 pub mod bench;
+pub mod calibrate;
 pub mod cli;
 pub mod csv;
 pub mod demo;

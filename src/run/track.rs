@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::config::{Config, SourceSpec};
+use crate::config::{CameraConfig, Config, SourceSpec};
 use crate::link::{OutputConfig, OutputStats, Outputs};
 use crate::pipeline::{Pipeline, StereoFrame};
 use crate::source::v4l2::monotonic_us;
@@ -243,26 +243,35 @@ pub const LIVE_TIMEOUT: Duration = crate::source::v4l2::DEFAULT_TIMEOUT;
 /// Opens the configured camera sources as one stereo source: two dumps in lockstep, or
 /// two V4L2 devices paired by capture time. A dump with a device is an error.
 pub fn open_stereo(config: &Config) -> Result<Box<dyn StereoSource>, Error> {
-    match (&config.left.source, &config.right.source) {
+    open_cameras(&config.path, &config.left, &config.right)
+}
+
+/// [`open_stereo`] for the two `[camera.*]` tables of the config file `path`.
+pub fn open_cameras(
+    path: &Path,
+    left: &CameraConfig,
+    right: &CameraConfig,
+) -> Result<Box<dyn StereoSource>, Error> {
+    match (&left.source, &right.source) {
         (SourceSpec::Device(l), SourceSpec::Device(r)) => {
-            let spec = |path: &Path, c: &crate::config::CameraConfig| CameraSpec {
+            let spec = |path: &Path, c: &CameraConfig| CameraSpec {
                 path: path.to_path_buf(),
                 width: c.width,
                 height: c.height,
                 fps: c.fps,
             };
             let opts = LiveOptions {
-                left: spec(l, &config.left),
-                right: spec(r, &config.right),
+                left: spec(l, left),
+                right: spec(r, right),
                 timeout: LIVE_TIMEOUT,
                 log: true,
             };
             Ok(Box::new(LivePair::open(&opts)?))
         }
         (SourceSpec::Dump(_), SourceSpec::Dump(_)) => {
-            let left = open_source("left", config)?;
-            let right = open_source("right", config)?;
-            Ok(Box::new(Lockstep { left, right }))
+            let l = open_source("left", path, left)?;
+            let r = open_source("right", path, right)?;
+            Ok(Box::new(Lockstep { left: l, right: r }))
         }
         (l, r) => {
             let what = |spec: &SourceSpec| match spec {
@@ -272,7 +281,7 @@ pub fn open_stereo(config: &Config) -> Result<Box<dyn StereoSource>, Error> {
             Err(Error::Setup(format!(
                 "{}: camera.left.source is {} and camera.right.source {}; give two dumps or \
                  two devices",
-                config.path.display(),
+                path.display(),
                 what(l),
                 what(r)
             )))
@@ -280,18 +289,13 @@ pub fn open_stereo(config: &Config) -> Result<Box<dyn StereoSource>, Error> {
     }
 }
 
-fn open_source(side: &str, config: &Config) -> Result<DumpSource, Error> {
-    let cam = if side == "left" {
-        &config.left
-    } else {
-        &config.right
-    };
+fn open_source(side: &str, path: &Path, cam: &CameraConfig) -> Result<DumpSource, Error> {
     match &cam.source {
-        SourceSpec::Dump(path) => Ok(DumpSource::open(path, cam.width, cam.height, cam.fps)?),
-        SourceSpec::Device(path) => Err(Error::Setup(format!(
+        SourceSpec::Dump(p) => Ok(DumpSource::open(p, cam.width, cam.height, cam.fps)?),
+        SourceSpec::Device(p) => Err(Error::Setup(format!(
             "{}: camera.{side}.source: {} is a V4L2 device, not a dump",
-            config.path.display(),
-            path.display()
+            path.display(),
+            p.display()
         ))),
     }
 }
