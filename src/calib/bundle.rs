@@ -594,6 +594,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::needless_range_loop)]
     fn lens_jacobians_match_finite_differences() {
         let l = lens(600.0, 318.0, -0.08);
         let p = DVec3::new(0.4, -0.3, 1.9);
@@ -623,6 +624,7 @@ mod tests {
     }
 
     /// A synthetic wand recording: `n` frames in a volume 2-3 m away, noise `sigma` px.
+    #[allow(clippy::needless_range_loop)]
     fn synthetic(n: usize, sigma: f64) -> (Rig, Vec<Observation>, Vec<Wand>) {
         let truth = Rig {
             lens: [lens(600.0, 322.0, -0.05), lens(612.0, 316.0, -0.07)],

@@ -50,7 +50,7 @@ pub const MAX_CANDIDATES: usize = 4;
 /// Smallest region (pixels) that can be a ball.
 pub const MIN_AREA_PX: u32 = 8;
 /// Pixels added around a region's box for the centre.
-pub const WINDOW_MARGIN_PX: i32 = 4;
+pub const WINDOW_MARGIN_PX: i32 = 5;
 /// Colour distance (σ of the colour model) within which a pixel is wholly ball.
 pub const INNER_SIGMAS: f64 = 2.0;
 /// Colour distance beyond which a pixel is not ball at all.
@@ -524,8 +524,8 @@ mod tests {
         for pair in rgb.chunks_exact(2) {
             let a = rgb_to_ycbcr(pair[0].map(|v| v.round() as u8));
             let b = rgb_to_ycbcr(pair[1].map(|v| v.round() as u8));
-            let cb = ((u16::from(a[1]) + u16::from(b[1]) + 1) / 2) as u8;
-            let cr = ((u16::from(a[2]) + u16::from(b[2]) + 1) / 2) as u8;
+            let cb = (u16::from(a[1]) + u16::from(b[1])).div_ceil(2) as u8;
+            let cr = (u16::from(a[2]) + u16::from(b[2])).div_ceil(2) as u8;
             out.extend_from_slice(&[a[0], cb, b[0], cr]);
         }
         out

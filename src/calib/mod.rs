@@ -148,8 +148,9 @@ pub enum CalibError {
     },
     /// All ball positions lie nearly on a line in camera `camera`'s image.
     OnALine { camera: usize },
-    /// All ball positions lie nearly on a plane; `thickness` is the ratio of the smallest
-    /// to the largest spread (or `None` when the homography test found it before 3D).
+    /// All ball positions lie nearly on a plane (a line is on a plane too: the homography
+    /// test finds both); `thickness` is the ratio of the smallest to the largest spread (or
+    /// `None` when the homography test found it before 3D).
     OnAPlane { thickness: Option<f64> },
     /// No consistent epipolar geometry (the two views do not see the same wand).
     NoGeometry,
@@ -197,7 +198,7 @@ impl fmt::Display for CalibError {
                 CAMERAS[*camera]
             ),
             CalibError::OnAPlane { thickness } => {
-                write!(f, "the wand positions lie nearly on one plane")?;
+                write!(f, "the wand positions lie nearly on one plane (or line)")?;
                 if let Some(t) = thickness {
                     write!(f, " (depth spread {:.1} % of the width)", t * 100.0)?;
                 }
@@ -710,15 +711,31 @@ pub fn calibrate(
         .map(|&i| resolved.smear[i].map(|v| v.map(|s| (SIGMA_PX * scale).hypot(SMEAR_SIGMA * s))))
         .collect();
 
-    // Degenerate layouts.
+    // Degenerate layouts, judged on the waving: frames of still runs (the hold) are left
+    // out, a cluster there would hide that the rest lies on a line or a plane.
+    let still_px = (1.5 * scale).max(1.0);
+    let runs = world::still_runs(&resolved.track, params.min_hold_frames, still_px);
+    let moving: Vec<Observation> = idx
+        .iter()
+        .zip(&obs)
+        .filter(|(&i, _)| !runs.iter().any(|r| (r.first..=r.last).contains(&i)))
+        .map(|(_, o)| *o)
+        .collect();
+    let judged = if moving.len() >= MIN_FRAMES / 2 {
+        &moving
+    } else {
+        &obs
+    };
     for camera in 0..2 {
-        let pts: Vec<DVec2> = obs.iter().flat_map(|o| o[camera]).collect();
+        let pts: Vec<DVec2> = judged.iter().flat_map(|o| o[camera]).collect();
         if line_ratio(&pts) < 0.05 {
             return Err(CalibError::OnALine { camera });
         }
     }
     let left: Vec<DVec2> = obs.iter().flat_map(|o| o[0]).collect();
     let right: Vec<DVec2> = obs.iter().flat_map(|o| o[1]).collect();
+    let judged_left: Vec<DVec2> = judged.iter().flat_map(|o| o[0]).collect();
+    let judged_right: Vec<DVec2> = judged.iter().flat_map(|o| o[1]).collect();
     // Generous: uncorrected lens distortion bends epipolar lines by pixels in the corners.
     let threshold = 4.0 * scale;
     let fc = geometry::ransac_fundamental(&left, &right, threshold, 600, 1)
@@ -727,9 +744,9 @@ pub fn calibrate(
     if f_inliers * 2 < left.len() {
         return Err(CalibError::NoGeometry);
     }
-    if let Some(hc) = geometry::ransac_homography(&left, &right, threshold, 400, 2) {
+    if let Some(hc) = geometry::ransac_homography(&judged_left, &judged_right, threshold, 400, 2) {
         let h_inliers = hc.inliers.iter().filter(|&&b| b).count();
-        if h_inliers * 10 >= f_inliers * 9 {
+        if h_inliers * 10 >= judged_left.len() * 8 {
             return Err(CalibError::OnAPlane { thickness: None });
         }
     }
@@ -850,11 +867,11 @@ pub fn calibrate(
         if pass == 2 {
             let mut pts = Vec::with_capacity(4 * used.len());
             for &i in &used {
-                for k in 0..2 {
-                    for b in 0..2 {
+                for (k, view) in obs[i].iter().enumerate() {
+                    for &px in view {
                         pts.push(PointResidual {
                             camera: k,
-                            px: obs[i][k][b],
+                            px,
                             residual_px: 0.0,
                         });
                     }
@@ -934,8 +951,6 @@ pub fn calibrate(
         DVec3::from_slice(&sd_all[bundle::TRANSLATION..bundle::TRANSLATION + 3]).length();
 
     // The hold.
-    let still_px = (1.5 * scale).max(1.0);
-    let runs = world::still_runs(&resolved.track, params.min_hold_frames, still_px);
     let up = {
         // The cameras' mean "up" (image -v) in the left frame.
         let l = DVec3::NEG_Y;

@@ -137,6 +137,18 @@ impl WandRig {
     }
 }
 
+/// How the wand is waved before the hold.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WandPath {
+    /// Through the whole volume, turning every way (a good recording).
+    Volume,
+    /// Only in the plane z = 0, the wand turning within it: every ball in one plane (a
+    /// degenerate recording).
+    Plane,
+    /// Slid along its own axis, horizontal: every ball on one line (degenerate).
+    Line,
+}
+
 /// What to render.
 #[derive(Clone, Debug, PartialEq)]
 pub struct WandSpec {
@@ -159,6 +171,7 @@ pub struct WandSpec {
     /// The hold's tilt from vertical: toward +X and toward +Z, degrees.
     pub hold_tilt_deg: DVec2,
     pub rig: WandRig,
+    pub path: WandPath,
 }
 
 /// The `wand` preset: 640x480, 600 frames (520 waving, 20 easing, 60 held), 30 fps, noise
@@ -178,6 +191,7 @@ pub fn preset() -> WandSpec {
         hold_lower: DVec3::new(0.05, 0.95, 0.05),
         hold_tilt_deg: DVec2::new(2.0, -1.5),
         rig: WandRig::presets(),
+        path: WandPath::Volume,
     }
 }
 
@@ -206,8 +220,17 @@ impl WandSpec {
         self.seed = seed;
         self
     }
+    /// Exposure as a fraction of the frame period (the span the blur sub-frames cover).
+    pub fn with_exposure(mut self, fraction: f64) -> Self {
+        self.exposure = fraction;
+        self
+    }
     pub fn with_hold_frames(mut self, frames: usize) -> Self {
         self.hold_frames = frames;
+        self
+    }
+    pub fn with_path(mut self, path: WandPath) -> Self {
+        self.path = path;
         self
     }
     pub fn with_rig(mut self, rig: WandRig) -> Self {
@@ -264,9 +287,23 @@ impl WandSpec {
     fn wand_at(&self, t: f64) -> (DVec3, DVec3) {
         use std::f64::consts::TAU;
         let n = self.waving_frames() as f64;
+        let kind = self.path;
         let path = |t: f64| {
             let u = (t / n).clamp(0.0, 1.0);
             let s = |f: f64, p: f64| sin_cos(TAU * f * u + p).0;
+            match kind {
+                WandPath::Volume => {}
+                WandPath::Plane => {
+                    let (sa, ca) = sin_cos(TAU * 1.7 * u + 0.4);
+                    return (
+                        DVec3::new(0.85 * s(3.0, 0.3), 1.3 + 0.7 * s(5.0, 1.1), 0.0),
+                        DVec3::new(ca, sa, 0.0),
+                    );
+                }
+                WandPath::Line => {
+                    return (DVec3::new(0.6 * s(2.0, 0.3), 1.3, 0.0), DVec3::X);
+                }
+            }
             let centre = DVec3::new(
                 0.85 * s(3.0, 0.3),
                 1.3 + 0.7 * s(5.0, 1.1),
