@@ -18,6 +18,8 @@
 //! - [`track`]: the particle filter per marker per camera, T-pose initialisation, recovery and
 //!   the same-colour restriction.
 //! - [`stereo`]: calibration, undistortion, triangulation.
+//! - [`calib`]: making the calibration: both cameras from a wand waved and then held
+//!   upright (ball detection, two-view geometry, bundle adjustment, the world frame).
 //! - [`pose`]: the arm model, its joint angles and their One Euro smoothing.
 //! - [`link`]: the output links: native packets (UDP, serial), VMC for avatars, servo
 //!   controllers (Maestro, SSC-32, Feetech), and the `listen` decoder.

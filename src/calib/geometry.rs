@@ -158,7 +158,7 @@ pub fn transfer(h: &DMat3, l: DVec2, r: DVec2) -> f64 {
     DVec2::new(q.x / q.z, q.y / q.z).distance(r)
 }
 
-/// A model fitted by [`ransac`]: the model and which correspondences are its inliers.
+/// A model fitted by RANSAC ([`ransac_fundamental`], [`ransac_homography`]): the model and which correspondences are its inliers.
 #[derive(Clone, Debug)]
 pub struct Consensus {
     pub model: DMat3,

@@ -87,11 +87,12 @@ pub enum Command {
     /// Calibrate both cameras from a wand recording: a stick with two balls of known colours
     /// a known length apart, waved through the volume, then held upright and still.
     ///
-    /// The config has [camera.left], [camera.right] (dumps or V4L2 devices, as for track)
-    /// and [wand] (length, colors; see README). Writes CALIBRATION.toml in the world frame
-    /// of the final hold: origin the lower ball, +Y along the wand, +Z toward the cameras.
+    /// The config has the camera.left and camera.right tables (dumps or V4L2 devices, as
+    /// for track) and a wand table (length, colors; see README). Writes CALIBRATION.toml in
+    /// the world frame of the final hold: origin the lower ball, +Y along the wand, +Z
+    /// toward the cameras.
     Calibrate {
-        /// The config with the cameras and the [wand] table.
+        /// The config with the cameras and the wand table.
         #[arg(long)]
         config: PathBuf,
         /// Write the calibration here (an existing file is replaced only on success).

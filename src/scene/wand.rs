@@ -13,7 +13,7 @@
 //! The rig is a [`WandRig`]: by default exactly the person scenes' cameras
 //! ([`WandRig::presets`]), or another focal length, principal point, distortion, baseline,
 //! camera placement and roll, so tests cover more than one setup. The renderer is the
-//! person scenes' ([`super::raster`]): the same wall, floor and clutter, shading, noise,
+//! person scenes' (the scene module's ray-caster): the same wall, floor and clutter, shading, noise,
 //! blur and YUYV conversion.
 //!
 //! [`write_recording`] writes `left.yuv`, `right.yuv`, `config.toml` (the cameras and a
