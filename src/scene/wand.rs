@@ -672,14 +672,15 @@ mod tests {
 
     #[test]
     fn balls_are_drawn_where_the_truth_says() {
-        let spec = preset().with_size(320, 240).with_frames(100).clean();
+        // The still hold at 640x480, noise-free: measured 0.020 and 0.063 px.
+        let spec = preset().with_frames(100).clean();
         let mut r = WandRenderer::new(&spec);
-        let len = crate::frame::frame_len(320, 240);
+        let len = crate::frame::frame_len(640, 480);
         let (mut l, mut rt) = (vec![0u8; len], vec![0u8; len]);
         r.render(99, &mut l, &mut rt);
         let t = r.truth(99);
-        let frame = crate::frame::YuyvFrame::new_checked(&l[..], 320, 240).unwrap();
-        let mut d = crate::calib::detect::BallDetector::new(320, 240, r.colors());
+        let frame = crate::frame::YuyvFrame::new_checked(&l[..], 640, 480).unwrap();
+        let mut d = crate::calib::detect::BallDetector::new(640, 480, r.colors());
         let v = d.detect(&frame);
         for b in 0..2 {
             assert_eq!(v.balls[b].len(), 1, "{v:?}");
