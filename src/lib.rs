@@ -37,6 +37,8 @@
 //! (see `tests/no_alloc.rs`). Time and randomness come from outside: the same dump and
 //! seed give byte-identical output.
 
+pub mod assoc;
+pub mod body;
 pub mod calib;
 pub mod color;
 pub mod config;

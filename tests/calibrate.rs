@@ -230,10 +230,10 @@ fn calibrates_the_rendered_wand_and_tracks_like_the_true_rig() {
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
 
     let m = tracking_median(&spec, &got, &dir);
-    // The target is 1 mm. Measured here 1.08 mm: a 1 mm common offset in depth
-    // (the hold's origin, a 0.03 px disparity bias of the still balls) and 0.8 mm from the
-    // frame's tilt (0.03 degrees over the 1.5 m to the markers). Not met by this 300-frame
-    // recording; see README for the full preset.
+    // The target is 1 mm. Measured here 0.996 mm (1.08 before the scene renderer's
+    // rework): a 0.8 mm common offset in depth (the hold's origin: a 0.02-0.03 px disparity
+    // bias of the still balls) and 0.8 mm from the frame's tilt. Held to 1.5 mm; the full
+    // 600-frame preset gives 0.36 mm (README).
     assert!(m < 1.5, "{m} mm");
 }
 
@@ -452,4 +452,13 @@ fn bad_input_is_one_line_and_writes_nothing() {
     // --out is needed unless verifying.
     let o = run(&["calibrate", "--config", good.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+#[ignore = "measurement: the default recording lit from the side (shading gradient, highlights)"]
+fn measure_side_light() {
+    let spec = base().with_lighting(marker_mocap::scene::Lighting::Side);
+    let c = calibrate_in_memory(&spec);
+    let e = errors(&c.stereo, &spec.true_calibration());
+    print("side light, 300 frames", &c, &e);
 }

@@ -174,7 +174,7 @@ pub enum Command {
         /// temporary folder).
         #[arg(long)]
         dir: Option<PathBuf>,
-        /// Scene to render (tpose, arms, swing, cross, occlusion).
+        /// Scene to render (tpose, arms, swing, cross, occlusion, shaded, room, crossing, dance).
         #[arg(long, default_value = "arms")]
         scene: String,
         /// Number of stereo frames (default: the scene's own).
@@ -183,8 +183,8 @@ pub enum Command {
     },
     /// Render a synthetic stereo recording (dumps, calibration, config, truth.csv).
     Render {
-        /// Scene to render (tpose, arms, swing, cross, occlusion; or wand, a wand
-        /// recording for calibrate).
+        /// Scene to render (tpose, arms, swing, cross, occlusion, shaded, room, crossing, dance;
+        /// or wand, a wand recording for calibrate).
         #[arg(long)]
         scene: String,
         /// Output folder.

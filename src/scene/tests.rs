@@ -1,5 +1,6 @@
 use super::*;
 use crate::frame::YuyvFrame;
+use crate::scene::{choreo, room};
 
 fn frames(r: &mut Renderer, f: usize) -> (Vec<u8>, Vec<u8>) {
     let len = crate::frame::frame_len(r.spec.width, r.spec.height);
@@ -52,12 +53,9 @@ fn presets_exist_and_start_in_t_pose() {
     for name in PRESETS {
         let s = preset(name).unwrap();
         assert_eq!(&s.name, name);
-        let t = motion::pose_at(s.motion, 0.0);
+        let t = s.pose_at(0.0);
         for f in 0..20 {
-            assert_eq!(
-                motion::pose_at(s.motion, s.motion_time(f, 0, 1)).markers,
-                t.markers
-            );
+            assert_eq!(s.pose_at(s.motion_time(f, 0, 1)).markers, t.markers);
         }
     }
     assert!(preset("nope").is_none());
@@ -355,8 +353,8 @@ fn diag() {
         }
         let ms = t0.elapsed().as_secs_f64() * 1000.0 / n as f64;
         let t1 = std::time::Instant::now();
-        let pose = motion::pose_at(spec.motion, 0.0);
-        raster::world_prims(&pose, &mut r.world);
+        let pose = spec.pose_at(0.0);
+        raster::world_prims(&pose, spec.marker_radius, &mut r.world);
         for _ in 0..n {
             for v in &mut r.views {
                 v.draw(&r.world, &pose, &r.colors);
@@ -369,14 +367,14 @@ fn diag() {
         for _ in 0..n {
             for v in &r.views {
                 noise.reseed(1, 1);
-                yuyv::to_yuyv(&v.rgb, Some(&mut noise), &mut out);
+                yuyv::to_yuyv(&v.rgb, None, Some(&mut noise), &mut out);
             }
         }
         let conv_ms = t2.elapsed().as_secs_f64() * 1000.0 / n as f64;
         let t3 = std::time::Instant::now();
         for _ in 0..n {
             for v in &r.views {
-                yuyv::to_yuyv(&v.rgb, None, &mut out);
+                yuyv::to_yuyv(&v.rgb, None, None, &mut out);
             }
         }
         let plain_ms = t3.elapsed().as_secs_f64() * 1000.0 / n as f64;
@@ -456,4 +454,649 @@ fn diag() {
             eprintln!("  l_hand speed 40..70: {}", sp.join(" "));
         }
     }
+}
+
+/// FNV-1a over bytes: a stable fingerprint of a render.
+fn fnv(bytes: &[u8], mut h: u64) -> u64 {
+    for &b in bytes {
+        h = (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3);
+    }
+    h
+}
+
+/// Fingerprints of the original five presets (both views of five frames at 320x240, their
+/// truth and the configured colours): every new spec field defaults to what these presets
+/// always rendered, so they must not move. (Taken after one deliberate fix: the legs, whose
+/// feet are below the image, used to be cut off at the knee.) The
+/// same values on x86 and under qemu for aarch64/armv7 is the cross-CPU determinism promise.
+/// A deliberate change to these scenes updates the values (the test prints the new ones).
+const GOLDEN: [(&str, u64); 5] = [
+    ("tpose", 0x5ae2_52b6_ae26_053c),
+    ("arms", 0x2fdc_bf34_bca5_e3f3),
+    ("swing", 0x8eb8_b25f_7cf3_f0ea),
+    ("cross", 0x435a_12b6_69bb_5aef),
+    ("occlusion", 0xcf23_139f_35f7_6255),
+];
+
+#[test]
+fn original_presets_render_the_same_bytes() {
+    let mut got = Vec::new();
+    for (name, _) in GOLDEN {
+        let spec = preset(name).unwrap().with_size(320, 240);
+        let mut r = Renderer::new(&spec);
+        let mut h = fnv(
+            format!("{:?}", r.markers()).as_bytes(),
+            0xcbf2_9ce4_8422_2325,
+        );
+        for f in [0, 25, 47, 70, 89] {
+            let (l, rt) = frames(&mut r, f);
+            h = fnv(&l, fnv(&rt, h));
+            for t in r.truth(f) {
+                let fields = format!(
+                    "{} {:?} {:?} {:?} {:?} {:?} {:?} {:?}",
+                    t.name,
+                    t.world,
+                    t.left,
+                    t.right,
+                    t.left_visible,
+                    t.right_visible,
+                    t.left_radius,
+                    t.right_radius
+                );
+                h = fnv(fields.as_bytes(), h);
+            }
+        }
+        eprintln!("(\"{name}\", {h:#018x}),");
+        got.push((name, h));
+    }
+    assert_eq!(got, GOLDEN);
+}
+
+/// Writes PNGs of both views of some frames of a preset, for looking at a scene:
+/// `SNAP=room:0,60,120 SNAP_DIR=/tmp/snaps cargo test --lib scene::tests::snapshots -- --ignored`
+/// (`SNAP=shaded+side:0` style modifiers are not parsed; the preset is taken as it is).
+#[test]
+#[ignore]
+fn snapshots() {
+    let arg = std::env::var("SNAP").unwrap_or_else(|_| "tpose:0".into());
+    let dir =
+        PathBuf::from(std::env::var("SNAP_DIR").unwrap_or_else(|_| "/tmp/scene-snaps".into()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (name, list) = arg.split_once(':').unwrap();
+    let spec = preset(name).unwrap();
+    let mut r = Renderer::new(&spec);
+    for f in list.split(',').map(|f| f.parse::<usize>().unwrap()) {
+        let (l, rt) = frames(&mut r, f);
+        for (side, buf) in [("left", &l), ("right", &rt)] {
+            let frame = YuyvFrame::new_checked(&buf[..], spec.width, spec.height).unwrap();
+            let mut rgb = vec![0u8; crate::overlay::image::rgb_len(spec.width, spec.height)];
+            crate::overlay::image::yuyv_to_rgb(&frame, &mut rgb).unwrap();
+            let path = dir.join(format!("{name}-{side}-{f}.png"));
+            crate::overlay::image::write_png(&path, spec.width, spec.height, &rgb).unwrap();
+            eprintln!("wrote {}", path.display());
+        }
+    }
+}
+
+#[test]
+fn side_light_gives_every_ball_a_gradient_and_an_off_centre_highlight() {
+    let spec = preset("shaded").unwrap();
+    let mut r = Renderer::new(&spec);
+    let _ = frames(&mut r, 0);
+    let t = r.truth(0);
+    let w = spec.width as usize;
+    for (cam, v) in r.views.iter().enumerate() {
+        for (k, m) in t.iter().enumerate() {
+            let (c, rho) = if cam == 0 {
+                (m.left, m.left_radius)
+            } else {
+                (m.right, m.right_radius)
+            };
+            let luma = |p: raster::Rgb| 0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2];
+            let (mut best, mut at) = (0.0f32, DVec2::ZERO);
+            let mut halves = [(DVec3::ZERO, 0.0f64); 2];
+            for (i, &id) in v.id.iter().enumerate() {
+                if usize::from(id >> 5) != k + 1 || id & 31 != raster::SAMPLES {
+                    continue;
+                }
+                let d = DVec2::new((i % w) as f64, (i / w) as f64) - c;
+                let px = v.rgb[i];
+                if luma(px) > best {
+                    best = luma(px);
+                    at = d;
+                }
+                // Lit half: up and right of the centre (the image's y points down).
+                let h = &mut halves[usize::from(d.x - d.y > 0.0)];
+                *h = (h.0 + DVec3::from(px.map(f64::from)), h.1 + 1.0);
+            }
+            let [dark, lit] = halves.map(|(sum, n)| sum / n);
+            let l = |c: DVec3| 0.299 * c.x + 0.587 * c.y + 0.114 * c.z;
+            assert!(
+                l(dark) < 0.7 * l(lit),
+                "cam {cam} {}: dark half {dark} not clearly darker than {lit}",
+                m.name
+            );
+            // The highlight: white-ish, and well off the projected centre, up and right.
+            assert!(best > 200.0, "cam {cam} {}: brightest {best}", m.name);
+            assert!(
+                at.length() > 0.25 * rho && at.x > 0.0 && at.y < 0.0,
+                "cam {cam} {}: highlight at {at} (radius {rho})",
+                m.name
+            );
+            // The dark side keeps the marker's hue.
+            let hue = |c: DVec3| crate::color::rgb_to_hsv(c.to_array().map(|x| x as u8)).0;
+            let base = [SHOULDER_COLOR, ELBOW_COLOR, HAND_COLOR][k % 3];
+            let want = crate::color::rgb_to_hsv(base).0;
+            let d = crate::color::hue_diff(hue(dark), want);
+            assert!(d < 1536 / 36, "cam {cam} {}: dark hue off by {d}", m.name);
+        }
+    }
+}
+
+#[test]
+fn room_objects_stand_in_both_views_and_hide_what_is_behind_them() {
+    let all = RoomObjects {
+        furniture: true,
+        distractors: true,
+        pole: false,
+    };
+    let spec = preset("arms")
+        .unwrap()
+        .clean()
+        .with_size(320, 240)
+        .with_lighting(Lighting::Side)
+        .with_room(all);
+    let mut r = Renderer::new(&spec);
+    let _ = frames(&mut r, 0);
+    let cal = r.calibration();
+    let w = spec.width as usize;
+    // The centre of each distractor shows its own hue in both cameras.
+    for (what, centre, color) in [
+        ("ball", room::BALL, HAND_COLOR),
+        ("green ball", room::GREEN_BALL.0, YELLOW_GREEN),
+        ("cushion", DVec3::new(0.87, 0.78, -0.69), HAND_COLOR),
+        ("poster", DVec3::new(-0.65, 1.58, -0.991), POSTER_PINK),
+        ("rug", DVec3::new(-0.85, 0.008, -0.9), SHOULDER_COLOR),
+    ] {
+        for (cam, v) in [cal.left, cal.right].iter().zip(&r.views) {
+            let p = cam.project(centre).unwrap();
+            let i = p.y.round() as usize * w + p.x.round() as usize;
+            let hue = |c: [f32; 3]| crate::color::rgb_to_hsv(c.map(yuyv::quantise)).0;
+            let d = crate::color::hue_diff(hue(v.rgb[i]), crate::color::rgb_to_hsv(color).0);
+            assert!(d < 1536 / 36, "{what} at {p}: {:?}", v.rgb[i]);
+        }
+    }
+    // In `dance` the left arm is held with the elbow behind the pole for the right camera
+    // only (truth counts it); without the room nothing hides it there.
+    let dance = preset("dance").unwrap().with_size(320, 240);
+    let r = Renderer::new(&dance);
+    let elbow = ARM_MARKERS.iter().position(|&n| n == "l_elbow").unwrap();
+    let (from, to) = choreo::DANCE_POLE;
+    for f in from as usize..to as usize {
+        let t = r.truth(f)[elbow];
+        assert!(t.right_visible < 0.2 && t.left_visible > 0.9, "{f}: {t:?}");
+    }
+    let bare = Renderer::new(&dance.clone().with_room(RoomObjects::default())).truth(490)[elbow];
+    assert!(
+        bare.left_visible > 0.9 && bare.right_visible > 0.9,
+        "{bare:?}"
+    );
+}
+
+#[test]
+fn webcam_response_drifts_slowly_within_its_bounds_and_differs_per_camera() {
+    let r = Response::WEBCAMS;
+    let fps = 30.0;
+    let mut prev: Option<[[f64; 3]; 2]> = None;
+    let (mut b_span, mut wb_span, mut apart) = ([0.0f64; 2], [0.0f64; 2], 0.0f64);
+    for f in 0..(20.0 * fps) as usize {
+        let g: [[f64; 3]; 2] = std::array::from_fn(|c| {
+            let raw = r.gains_at(c, f as f64 / fps);
+            std::array::from_fn(|ch| f64::from(raw[ch]) / r.gains[c][ch])
+        });
+        for c in 0..2 {
+            // Green carries the brightness alone; red and blue also their white balance.
+            let b = g[c][1];
+            assert!((b - 1.0).abs() <= 0.1 + 1e-6, "{f} {c} {b}");
+            b_span[c] = b_span[c].max((b - 1.0).abs());
+            for ch in [0, 2] {
+                let wb = g[c][ch] / b;
+                assert!((wb - 1.0).abs() <= 0.05 + 1e-6, "{f} {c} {wb}");
+                wb_span[c] = wb_span[c].max((wb - 1.0).abs());
+            }
+            if let Some(p) = prev {
+                for ch in 0..3 {
+                    let step = (g[c][ch] - p[c][ch]).abs();
+                    assert!(step < 0.006, "frame {f} camera {c}: jump {step}");
+                }
+            }
+        }
+        apart = apart.max((g[0][1] - g[1][1]).abs());
+        prev = Some(g);
+    }
+    // It really drifts (most of the amplitude within 20 s), and not in step.
+    for c in 0..2 {
+        assert!(
+            b_span[c] > 0.06 && wb_span[c] > 0.03,
+            "{b_span:?} {wb_span:?}"
+        );
+    }
+    assert!(apart > 0.05, "cameras drift alike: {apart}");
+}
+
+#[test]
+fn vignetting_darkens_the_corners() {
+    let spec = preset("tpose").unwrap().with_size(160, 120);
+    let graded = spec.clone().with_response(Response {
+        vignetting: 0.35,
+        ..Response::IDEAL
+    });
+    let luma = |s: &SceneSpec, x: i32, y: i32| {
+        let (l, _) = frames(&mut Renderer::new(s), 0);
+        let f = YuyvFrame::new_checked(&l[..], s.width, s.height).unwrap();
+        f64::from(f.ycbcr(x, y).unwrap()[0]) - 16.0
+    };
+    // Top-left corner pixel: sqrt(79.5^2 + 59.5^2) / 100 of the corner radius.
+    let corner = luma(&graded, 0, 0) / luma(&spec, 0, 0);
+    let want = 1.0 - 0.35 * (79.5f64 * 79.5 + 59.5 * 59.5) / (80.0 * 80.0 + 60.0 * 60.0);
+    assert!((corner - want).abs() < 0.02, "{corner} vs {want}");
+    let centre = luma(&graded, 80, 20) / luma(&spec, 80, 20);
+    assert!(centre > 0.9, "{centre}");
+}
+
+#[test]
+fn torso_sway_and_yaw_move_the_shoulders_and_keep_the_limbs() {
+    let spec = preset("arms").unwrap().with_torso_motion(0.03, 18.0);
+    let still = spec.pose_at(0.0).markers;
+    assert_eq!(still, preset("arms").unwrap().pose_at(0.0).markers);
+    let (mut max_yaw, mut max_sway) = (0.0f64, 0.0f64);
+    for f in 0..300 {
+        let pose = spec.pose_at(f as f64 + 0.25);
+        let m = pose.markers;
+        if f < 20 {
+            assert_eq!(m, still, "frame {f}: the T-pose must hold");
+        }
+        let line = m[0] - m[3];
+        assert!((line.length() - 0.4).abs() < 1e-9, "{f}");
+        for i in [0, 3] {
+            assert!(((m[i + 1] - m[i]).length() - UPPER_ARM).abs() < 1e-9);
+            assert!(((m[i + 2] - m[i + 1]).length() - FOREARM).abs() < 1e-9);
+        }
+        // Level shoulders; the yaw is the shoulder line's angle from X.
+        assert!(line.y.abs() < 1e-9);
+        max_yaw = max_yaw.max(motion::atan2(line.z.abs(), line.x).to_degrees());
+        let mid = (m[0] + m[3]) / 2.0;
+        max_sway = max_sway.max(mid.x.abs());
+        assert_eq!(pose.placement.apply(DVec3::ZERO).y, 0.0);
+    }
+    assert!((12.0..=18.0).contains(&max_yaw), "yaw {max_yaw}");
+    assert!((0.015..=0.03).contains(&max_sway), "sway {max_sway}");
+    // The torso turns with the shoulders: its box's x axis is the shoulder line.
+    let pose = spec.pose_at(150.0);
+    let mut prims = Vec::new();
+    raster::world_prims(&pose, spec.marker_radius, &mut prims);
+    let raster::Shape::Cuboid { axes, .. } = prims[0].shape else {
+        panic!("the torso is a box")
+    };
+    let line = (pose.markers[0] - pose.markers[3]).normalize();
+    assert!((axes[0] - line).length() < 1e-9, "{axes:?} {line}");
+}
+
+#[test]
+fn another_person_rig_and_marker_size_render_consistently() {
+    let person = Person {
+        shoulder_half_width: 0.18,
+        upper_arm: 0.27,
+        forearm: 0.25,
+        position: DVec3::new(0.15, 0.05, -0.2),
+    };
+    let rig = Rig {
+        baseline: 0.4,
+        distance: 2.8,
+        height: 1.5,
+        aim_height: 1.3,
+        converge: 3.0,
+        focal_scale: 0.9,
+    };
+    let spec = preset("arms")
+        .unwrap()
+        .clean()
+        .with_size(320, 240)
+        .with_person(person)
+        .with_rig(rig)
+        .with_marker_radius(0.04);
+    let mut r = Renderer::new(&spec);
+    let cal = r.calibration();
+    assert!((cal.left.centre() - DVec3::new(-0.2, 1.5, 2.8)).length() < 1e-12);
+    assert!((cal.right.centre() - DVec3::new(0.2, 1.5, 2.8)).length() < 1e-12);
+    assert!((cal.left.fx - 600.0 * 0.5 * 0.9).abs() < 1e-12);
+    // The optical axes cross at (0, 1.3, -0.2).
+    let axis = cal.left.rotation.row(2);
+    let to = (DVec3::new(0.0, 1.3, -0.2) - cal.left.centre()).normalize();
+    assert!((axis - to).length() < 1e-12);
+    let t = r.truth(0);
+    assert!((t[0].world - DVec3::new(0.33, 1.5, -0.2)).length() < 1e-12);
+    assert!((t[2].world - DVec3::new(0.85, 1.5, -0.2)).length() < 1e-12);
+    for f in [0, 45, 100] {
+        let _ = frames(&mut r, f);
+        let t = r.truth(f);
+        for (k, m) in t.iter().enumerate() {
+            if k % 3 != 2 {
+                let next = t[k + 1].world - m.world;
+                let want = if k % 3 == 0 { 0.27 } else { 0.25 };
+                assert!((next.length() - want).abs() < 1e-9);
+            }
+            // The drawn disk has the truth's radius and centre.
+            let z = cal.left.to_camera(m.world).z;
+            assert!((m.left_radius - cal.left.fx * 0.04 / z).abs() < 1e-12);
+            if m.left_visible < 1.0 {
+                continue;
+            }
+            let w = spec.width as usize;
+            let (mut sum, mut n) = (DVec2::ZERO, 0.0);
+            for (i, &id) in r.views[0].id.iter().enumerate() {
+                if usize::from(id >> 5) == k + 1 {
+                    let a = f64::from(id & 31) / f64::from(raster::SAMPLES);
+                    sum += DVec2::new((i % w) as f64, (i / w) as f64) * a;
+                    n += a;
+                }
+            }
+            let area = std::f64::consts::PI * m.left_radius * m.left_radius;
+            assert!((n / area - 1.0).abs() < 0.02, "{f} {} {n} {area}", m.name);
+            assert!((sum / n - m.left).length() < 0.05, "{f} {}", m.name);
+        }
+    }
+}
+
+/// Per-frame facts of a preset's motion (no rendering): who is hidden where, speeds, the
+/// hands' distance to the blue ball, yaw. `SCENE=dance cargo test --lib
+/// scene::tests::motion_diag -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn motion_diag() {
+    let name = std::env::var("SCENE").unwrap_or_else(|_| "dance".into());
+    let spec = preset(&name).unwrap().with_size(64, 48);
+    let r = Renderer::new(&spec.clone().with_size(640, 480).with_frames(1));
+    let truth: Vec<_> = (0..spec.frames).map(|f| r.truth(f)).collect();
+    let cal = r.calibration();
+    let ball = [
+        cal.left.project(room::BALL).unwrap(),
+        cal.right.project(room::BALL).unwrap(),
+    ];
+    for f in 0..spec.frames {
+        let t = &truth[f];
+        let mut line = format!("{f:4}");
+        let pose = spec.pose_at(f as f64);
+        let yaw = motion::atan2(pose.placement.sin, pose.placement.cos).to_degrees();
+        line += &format!(" yaw {yaw:5.1}");
+        let mut vmax: f64 = 0.0;
+        for (k, m) in t.iter().enumerate() {
+            if f > 0 {
+                let p = &truth[f - 1][k];
+                vmax = vmax
+                    .max((m.left - p.left).length())
+                    .max((m.right - p.right).length());
+            }
+            if m.left_visible < 0.99 || m.right_visible < 0.99 {
+                line += &format!(
+                    " {}:{:.0}/{:.0}",
+                    m.name,
+                    100.0 * m.left_visible,
+                    100.0 * m.right_visible
+                );
+            }
+        }
+        line += &format!(" v{vmax:.0} le {:.3?}", t[1].world.to_array());
+        for k in [2, 5] {
+            let d = [
+                (t[k].left - ball[0]).length(),
+                (t[k].right - ball[1]).length(),
+            ];
+            let w = (t[k].world - room::BALL).length();
+            if d[0] < 40.0 || d[1] < 40.0 {
+                line += &format!(" {}~ball {:.0}/{:.0}px {w:.2}m", t[k].name, d[0], d[1]);
+            }
+        }
+        eprintln!("{line}");
+    }
+}
+
+/// Runs of consecutive frames (first, length) where `hit(frame)` holds.
+fn runs(n: usize, hit: impl Fn(usize) -> bool) -> Vec<(usize, usize)> {
+    let mut out: Vec<(usize, usize)> = Vec::new();
+    for f in 0..n {
+        if hit(f) {
+            match out.last_mut() {
+                Some((start, len)) if *start + *len == f => *len += 1,
+                _ => out.push((f, 1)),
+            }
+        }
+    }
+    out
+}
+
+/// Every frame's truth of a preset at 320x240 (no rendering).
+fn truths(name: &str) -> (SceneSpec, Renderer, Vec<Vec<MarkerTruth>>) {
+    let spec = preset(name).unwrap().with_size(320, 240);
+    let r = Renderer::new(&spec);
+    let t = (0..spec.frames).map(|f| r.truth(f)).collect();
+    (spec, r, t)
+}
+
+/// Frames where one hand (`hidden`) is mostly behind the other in `views` views.
+fn hand_behind_hand(t: &[MarkerTruth], views: usize) -> bool {
+    let (front, back) = (&t[2], &t[5]);
+    let seen = [
+        (
+            back.left_visible,
+            (back.left - front.left).length() < back.left_radius,
+        ),
+        (
+            back.right_visible,
+            (back.right - front.right).length() < back.right_radius,
+        ),
+    ];
+    seen.iter().filter(|(v, close)| *v < 0.5 && *close).count() >= views
+}
+
+#[test]
+fn dance_has_every_hard_moment() {
+    let (spec, r, t) = truths("dance");
+    let n = spec.frames;
+    assert!(n >= 600);
+    let [ls, le, lh, rs, re, rh] = [0, 1, 2, 3, 4, 5];
+    // Limbs keep their lengths; the torso turns by up to 15-18 degrees.
+    let mut yaw: f64 = 0.0;
+    for m in &t {
+        for i in [ls, rs] {
+            assert!(((m[i + 1].world - m[i].world).length() - UPPER_ARM).abs() < 1e-9);
+            assert!(((m[i + 2].world - m[i + 1].world).length() - FOREARM).abs() < 1e-9);
+        }
+        let line = m[ls].world - m[rs].world;
+        yaw = yaw.max(motion::atan2(line.z.abs(), line.x).to_degrees());
+    }
+    assert!((15.0..=18.0).contains(&yaw), "yaw {yaw}");
+    // The fast swing: ~18 px/frame at 640 (9 at 320), reversing at once, many times.
+    let (s0, s1) = choreo::DANCE_SWING;
+    let mut reversals = 0;
+    for f in s0 as usize + 2..s1 as usize {
+        let v = t[f][lh].left - t[f - 1][lh].left;
+        let before = t[f - 1][lh].left - t[f - 2][lh].left;
+        assert!((7.0..12.0).contains(&v.length()), "frame {f}: {v}");
+        if before.dot(v) < 0.0 {
+            reversals += 1;
+        }
+    }
+    assert!(reversals >= 10, "{reversals} reversals");
+    // Both hands straight up above the head.
+    assert!(t
+        .iter()
+        .any(|m| m[lh].world.y > 1.95 && m[rh].world.y > 1.95));
+    // Pointing at the cameras: a hand in front of its elbow, partly hiding it.
+    let pointing = runs(n, |f| {
+        let m = &t[f];
+        [(le, lh), (re, rh)].iter().any(|&(e, h)| {
+            let v = m[e].left_visible.min(m[e].right_visible);
+            v > 0.0 && v < 0.8 && m[h].world.z > m[e].world.z + 0.2
+        })
+    });
+    assert!(pointing.iter().any(|r| r.1 >= 10), "{pointing:?}");
+    // Hands crossing: at the chest the left hides the right in both views, over the head
+    // in at least one; several frames each time.
+    let chest = runs(n, |f| t[f][lh].world.y < 1.3 && hand_behind_hand(&t[f], 2));
+    let head = runs(n, |f| t[f][lh].world.y > 1.7 && hand_behind_hand(&t[f], 1));
+    assert!(
+        chest.iter().filter(|r| r.1 >= 5).count() >= 2,
+        "chest {chest:?}"
+    );
+    assert!(
+        head.iter().filter(|r| r.1 >= 3).count() >= 2,
+        "head {head:?}"
+    );
+    // The right hand behind the back, hidden in both views for about a second.
+    let behind = runs(n, |f| {
+        t[f][rh].left_visible == 0.0 && t[f][rh].right_visible == 0.0
+    });
+    assert!(
+        behind.iter().any(|r| (25..=45).contains(&r.1)),
+        "{behind:?}"
+    );
+    // The left elbow behind the pole in the right camera only.
+    let pole = runs(n, |f| {
+        t[f][le].right_visible < 0.2 && t[f][le].left_visible > 0.9
+    });
+    assert!(pole.iter().any(|r| r.1 >= 15), "{pole:?}");
+    // A hand comes within 0.3-0.6 m of the blue ball and in front of it in an image.
+    let cal = r.calibration();
+    let ball = [cal.left, cal.right].map(|c| c.project(room::BALL).unwrap());
+    let near_ball = runs(n, |f| {
+        [lh, rh].iter().any(|&h| {
+            let m = &t[f][h];
+            let d = (m.world - room::BALL).length();
+            (0.3..0.6).contains(&d)
+                && ((m.left - ball[0]).length() < m.left_radius * 1.5
+                    || (m.right - ball[1]).length() < m.right_radius * 1.5)
+        })
+    });
+    assert!(near_ball.iter().any(|r| r.1 >= 10), "{near_ball:?}");
+}
+
+#[test]
+fn crossing_hands_hide_each_other_several_times() {
+    let (spec, _, t) = truths("crossing");
+    let chest = runs(spec.frames, |f| {
+        t[f][2].world.y < 1.3 && hand_behind_hand(&t[f], 2)
+    });
+    let head = runs(spec.frames, |f| {
+        t[f][2].world.y > 1.7 && hand_behind_hand(&t[f], 2)
+    });
+    // Twice slowly (resting on the crossing), twice faster, twice over the head.
+    assert!(
+        chest.iter().filter(|r| r.1 >= 8).count() >= 2,
+        "chest {chest:?}"
+    );
+    assert!(
+        chest.iter().filter(|r| r.1 >= 4).count() >= 4,
+        "chest {chest:?}"
+    );
+    assert!(
+        head.iter().filter(|r| r.1 >= 5).count() >= 2,
+        "head {head:?}"
+    );
+    // The shoulders stay in view (the forearms hide parts of the elbows while the arms are
+    // crossed).
+    for (f, m) in t.iter().enumerate() {
+        for k in [0, 3] {
+            assert!(
+                m[k].left_visible > 0.3 && m[k].right_visible > 0.3,
+                "{f} {k}"
+            );
+        }
+    }
+}
+
+#[test]
+fn room_brings_the_hands_to_their_distractors() {
+    let (spec, r, t) = truths("room");
+    let cal = r.calibration();
+    let ball = [cal.left, cal.right].map(|c| c.project(room::BALL).unwrap());
+    // The right hand rests right in front of the blue ball (in the image) in both views.
+    let at_ball = runs(spec.frames, |f| {
+        let m = &t[f][5];
+        (m.world - room::BALL).length() < 0.6
+            && (m.left - ball[0]).length() < m.left_radius * 1.5
+            && (m.right - ball[1]).length() < m.right_radius * 1.5
+    });
+    assert!(at_ball.iter().any(|r| r.1 >= 10), "{at_ball:?}");
+    // The torso sways and turns.
+    let line = |f: usize| t[f][0].world - t[f][3].world;
+    assert!((0..spec.frames).any(|f| line(f).z.abs() > 0.08));
+}
+
+/// Rendering cost per stereo frame of every preset at its own size (and `Renderer::new`):
+/// `cargo test --lib scene::tests::render_cost -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn render_cost() {
+    for name in PRESETS {
+        let spec = preset(name).unwrap();
+        let t0 = std::time::Instant::now();
+        let mut r = Renderer::new(&spec);
+        let new_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let len = crate::frame::frame_len(spec.width, spec.height);
+        let (mut l, mut rt) = (vec![0u8; len], vec![0u8; len]);
+        let n = 30;
+        let t1 = std::time::Instant::now();
+        for i in 0..n {
+            r.render(i * 7 % spec.frames, &mut l, &mut rt);
+        }
+        let ms = t1.elapsed().as_secs_f64() * 1e3 / n as f64;
+        let t2 = std::time::Instant::now();
+        for i in 0..n {
+            let _ = r.truth(i * 7 % spec.frames);
+        }
+        let truth_ms = t2.elapsed().as_secs_f64() * 1e3 / n as f64;
+        eprintln!(
+            "{name:10} {}x{} blur {}: render {ms:.1} ms/stereo frame, truth {truth_ms:.2} ms, Renderer::new {new_ms:.0} ms",
+            spec.width, spec.height, spec.blur_subframes
+        );
+    }
+}
+
+#[test]
+#[ignore]
+fn render_split() {
+    let spec = preset("dance").unwrap().with_size(320, 240);
+    let mut r = Renderer::new(&spec);
+    let n = 60;
+    let t0 = std::time::Instant::now();
+    for i in 0..n {
+        let pose = spec.pose_at(i as f64 * 10.0);
+        raster::world_prims(&pose, spec.marker_radius, &mut r.world);
+        for v in &mut r.views {
+            v.draw(&r.world, &pose, &r.colors);
+        }
+    }
+    let draw = t0.elapsed().as_secs_f64() * 1e3 / n as f64;
+    let len = crate::frame::frame_len(spec.width, spec.height);
+    let mut out = vec![0u8; len];
+    let mut noise = yuyv::Noise::new(6.0);
+    let t1 = std::time::Instant::now();
+    for _ in 0..n {
+        for (c, v) in r.views.iter().enumerate() {
+            noise.reseed(1, 1);
+            let g = grade(&spec, &r.vignette, c, 5);
+            yuyv::to_yuyv(&v.rgb, g.as_ref(), Some(&mut noise), &mut out);
+        }
+    }
+    let conv = t1.elapsed().as_secs_f64() * 1e3 / n as f64;
+    let t2 = std::time::Instant::now();
+    for i in 0..n {
+        let _ = r.truth(i * 10);
+    }
+    let truth = t2.elapsed().as_secs_f64() * 1e3 / n as f64;
+    let t3 = std::time::Instant::now();
+    let _ = Renderer::new(&spec);
+    let new = t3.elapsed().as_secs_f64() * 1e3;
+    eprintln!("draw both views once {draw:.2} ms, grade+noise+yuyv both {conv:.2} ms, truth {truth:.2} ms, new {new:.0} ms");
 }

@@ -28,9 +28,9 @@ use std::path::{Path, PathBuf};
 
 use glam::{DMat3, DVec2, DVec3};
 
-use super::motion::{sin_cos, Pose, MARKER_RADIUS};
-use super::raster::{self, Prim, Rgb, Shape, View};
-use super::{hex, yuyv, LEFT_CAMERA, LOOK_AT, RIGHT_CAMERA};
+use super::motion::{sin_cos, Person, Placement, Pose, MARKER_RADIUS};
+use super::raster::{self, Finish, Prim, Rgb, Shape, View};
+use super::{hex, yuyv, Lighting, Rig};
 use crate::calib::world::WorldFrame;
 use crate::stereo::{Camera, StereoCalibration};
 
@@ -73,12 +73,14 @@ impl WandRig {
     /// The person scenes' cameras (see [`super`]): f 600 and 604 px, the right principal
     /// point off by (-1.5, +1) px, k1 -0.05, 0.3 m apart at z 2.5 m, height 1.3 m.
     pub fn presets() -> WandRig {
+        let (left, look_at) = Rig::DEFAULT.placement(true);
+        let (right, _) = Rig::DEFAULT.placement(false);
         WandRig {
             focal: [600.0, 604.0],
             offset: [DVec2::ZERO, DVec2::new(-1.5, 1.0)],
             k1: [-0.05, -0.05],
-            centres: [LEFT_CAMERA, RIGHT_CAMERA],
-            look_at: LOOK_AT,
+            centres: [left, right],
+            look_at,
             roll_deg: [0.0, 0.0],
         }
     }
@@ -172,6 +174,9 @@ pub struct WandSpec {
     pub hold_tilt_deg: DVec2,
     pub rig: WandRig,
     pub path: WandPath,
+    /// The light (the person scenes' [`Lighting`]): `Side` gives every ball a shading
+    /// gradient and a highlight.
+    pub lighting: Lighting,
 }
 
 /// The `wand` preset: 640x480, 600 frames (520 waving, 20 easing, 60 held), 30 fps, noise
@@ -192,6 +197,7 @@ pub fn preset() -> WandSpec {
         hold_tilt_deg: DVec2::new(2.0, -1.5),
         rig: WandRig::presets(),
         path: WandPath::Volume,
+        lighting: Lighting::Front,
     }
 }
 
@@ -227,6 +233,10 @@ impl WandSpec {
     }
     pub fn with_hold_frames(mut self, frames: usize) -> Self {
         self.hold_frames = frames;
+        self
+    }
+    pub fn with_lighting(mut self, lighting: Lighting) -> Self {
+        self.lighting = lighting;
         self
     }
     pub fn with_path(mut self, path: WandPath) -> Self {
@@ -385,7 +395,14 @@ impl WandRenderer {
         );
         let calibration = spec.rig.calibration(spec.width, spec.height);
         let blur = spec.blur_subframes > 1;
-        let view = |cam| View::new(cam, spec.width, spec.height, spec.clutter, None, blur);
+        let setting = raster::Setting {
+            clutter: spec.clutter,
+            decoy: None,
+            light: spec.lighting.light(),
+            statics: &[],
+            marker_radius: MARKER_RADIUS,
+        };
+        let view = |cam| View::new(cam, spec.width, spec.height, blur, &setting);
         let centres = (calibration.left.centre() + calibration.right.centre()) * 0.5;
         let nowhere = centres + (centres - spec.rig.look_at) * 10.0;
         let mut colors = [[128.0f32; 3]; 6];
@@ -449,6 +466,8 @@ impl WandRenderer {
         Pose {
             markers: [lo, up, n, n, n, n],
             board: None,
+            person: Person::DEFAULT,
+            placement: Placement::IDENTITY,
         }
     }
 
@@ -460,7 +479,9 @@ impl WandRenderer {
         let (w, h) = (self.spec.width, self.spec.height);
         let cams = [self.calibration.left, self.calibration.right];
         let px = |c: &Camera| [0, 1].map(|k| c.project(pose.markers[k]).unwrap_or(DVec2::NAN));
-        let vis = |c: &Camera| [0, 1].map(|k| raster::visible_fraction(c, &world, &pose, k, w, h));
+        let vis = |c: &Camera| {
+            [0, 1].map(|k| raster::visible_fraction(c, &world, &pose, MARKER_RADIUS, k, w, h))
+        };
         WandTruth {
             world: [pose.markers[0], pose.markers[1]],
             left: px(&cams[0]),
@@ -512,7 +533,7 @@ impl WandRenderer {
                 c as u64,
             );
         }
-        yuyv::to_yuyv(img, self.noise.as_mut(), out);
+        yuyv::to_yuyv(img, None, self.noise.as_mut(), out);
     }
 }
 
@@ -529,11 +550,13 @@ fn wand_prims(pose: &Pose, out: &mut Vec<Prim>) {
             r: STICK_R,
         },
         color: STICK,
+        finish: Finish::Matte,
     });
     let hand = (lo + up) * 0.5;
     out.push(Prim {
         shape: Shape::Sphere { c: hand, r: HAND_R },
         color: SKIN,
+        finish: Finish::Matte,
     });
     let arm = (BODY - hand).normalize();
     out.push(Prim {
@@ -543,6 +566,7 @@ fn wand_prims(pose: &Pose, out: &mut Vec<Prim>) {
             r: FOREARM_R,
         },
         color: SKIN,
+        finish: Finish::Matte,
     });
 }
 
