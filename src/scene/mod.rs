@@ -55,6 +55,9 @@
 //! [`Response::IDEAL`], webcams = [`Response::WEBCAMS`] (+-10 % brightness and +-5 %
 //! white-balance drift over seconds, 35 % vignetting, per-camera colour gains of 3-4 %).
 //!
+//! The `wand` recording for `calibrate` (a calibration wand waved, then held upright) is its
+//! own spec and renderer over the same raster and cameras: see [`wand`].
+//!
 //! Determinism: the same spec gives the same bytes on every CPU. Only IEEE `+ - * / sqrt`,
 //! `floor` and polynomial sine and arctangent are used, the noise is PCG32 seeded per frame
 //! and camera, and a frame does not depend on which frames were rendered before it.
@@ -64,6 +67,7 @@ mod motion;
 mod raster;
 mod room;
 pub mod score;
+pub mod wand;
 pub mod yuyv;
 
 use std::fmt::Write as _;

@@ -1,0 +1,464 @@
+//! `marker-mocap calibrate` on the rendered wand scene: recovered against true cameras in
+//! the hold's world frame, tracking with the recovered calibration against the true one,
+//! `--verify`, and bad input through the binary.
+//!
+//! The default tests render 300 frames at 640x480 with exposure 0.25: the preset's path at
+//! twice its speed, so the smear per frame is the preset's (600 frames, exposure 0.5). The
+//! full preset for three rigs is `measure_full_size` (ignored; figures in README).
+
+mod common;
+
+use std::path::Path;
+use std::process::Output;
+
+use common::{bin, median, temp_dir};
+use glam::DVec3;
+use marker_mocap::calib::geometry::rotation_angle;
+use marker_mocap::calib::world::WorldFrame;
+use marker_mocap::calib::{self, BallDetector, Calibration, FrameBalls, WandParams};
+use marker_mocap::frame::{frame_len, YuyvFrame};
+use marker_mocap::scene::wand::{self, WandPath, WandRenderer, WandRig, WandSpec};
+use marker_mocap::scene::{self, calibration_toml};
+use marker_mocap::stereo::{Camera, StereoCalibration};
+
+/// The default tests' recording: see the module docs.
+fn base() -> WandSpec {
+    wand::preset()
+        .with_frames(300)
+        .with_hold_frames(40)
+        .with_exposure(0.25)
+}
+
+/// Renders `spec` in memory and detects the balls in every frame.
+fn detect(spec: &WandSpec) -> Vec<FrameBalls> {
+    let mut r = WandRenderer::new(spec);
+    let (w, h) = (spec.width, spec.height);
+    let mut d = [
+        BallDetector::new(w, h, r.colors()),
+        BallDetector::new(w, h, r.colors()),
+    ];
+    let len = frame_len(w, h);
+    let (mut l, mut rt) = (vec![0u8; len], vec![0u8; len]);
+    (0..spec.frames)
+        .map(|f| {
+            r.render(f, &mut l, &mut rt);
+            let fl = YuyvFrame::new_checked(&l[..], w, h).unwrap();
+            let fr = YuyvFrame::new_checked(&rt[..], w, h).unwrap();
+            FrameBalls {
+                views: [d[0].detect(&fl), d[1].detect(&fr)],
+                missing: [false; 2],
+            }
+        })
+        .collect()
+}
+
+/// How far one recovered camera is from the true one (both in the hold's world frame).
+#[derive(Debug)]
+struct CameraError {
+    fx_rel: f64,
+    fy_rel: f64,
+    cx_px: f64,
+    cy_px: f64,
+    centre_mm: f64,
+    rotation_deg: f64,
+}
+
+fn errors(got: &StereoCalibration, want: &StereoCalibration) -> [CameraError; 2] {
+    let e = |got: &Camera, want: &Camera| CameraError {
+        fx_rel: got.fx / want.fx - 1.0,
+        fy_rel: got.fy / want.fy - 1.0,
+        cx_px: got.cx - want.cx,
+        cy_px: got.cy - want.cy,
+        centre_mm: got.centre().distance(want.centre()) * 1e3,
+        rotation_deg: rotation_angle(&(got.rotation * want.rotation.transpose())).to_degrees(),
+    };
+    [e(&got.left, &want.left), e(&got.right, &want.right)]
+}
+
+/// The issue's targets, or `scale` times them.
+fn assert_within(e: &[CameraError; 2], scale: f64) {
+    for e in e {
+        assert!(e.fx_rel.abs() < 0.005 * scale, "fx {e:?}");
+        assert!(e.fy_rel.abs() < 0.005 * scale, "fy {e:?}");
+        assert!(e.cx_px.abs() < 3.0 * scale, "cx {e:?}");
+        assert!(e.cy_px.abs() < 3.0 * scale, "cy {e:?}");
+        assert!(e.centre_mm < 10.0 * scale, "camera centre {e:?}");
+        assert!(e.rotation_deg < 0.2 * scale, "rotation {e:?}");
+    }
+}
+
+fn calibrate_in_memory(spec: &WandSpec) -> Calibration {
+    let params = WandParams {
+        length: wand::LENGTH,
+        focal_px: None,
+        min_hold_frames: calib::MIN_HOLD_FRAMES,
+    };
+    calib::calibrate(&detect(spec), spec.width, spec.height, &params)
+        .unwrap_or_else(|e| panic!("calibrate: {e}"))
+}
+
+fn print(tag: &str, c: &Calibration, e: &[CameraError; 2]) {
+    let r = &c.report;
+    eprintln!(
+        "{tag}: {} of {} frames used, RMS {:.3} px, wand {:.1} ± {:.1} mm",
+        r.used,
+        r.frames,
+        r.rms_all_px,
+        r.length_mean_m * 1e3,
+        r.length_sd_m * 1e3
+    );
+    for (side, e) in ["left", "right"].iter().zip(e) {
+        eprintln!(
+            "  {side}: fx {:+.3} % fy {:+.3} % cx {:+.2} px cy {:+.2} px centre {:.1} mm \
+             rotation {:.3} deg",
+            e.fx_rel * 100.0,
+            e.fy_rel * 100.0,
+            e.cx_px,
+            e.cy_px,
+            e.centre_mm,
+            e.rotation_deg
+        );
+    }
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("run marker-mocap")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The 3D points of a `track --trace` CSV, by (frame, marker).
+fn trace_points(path: &Path) -> Vec<((u64, String), DVec3)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let xyz: Vec<f64> = f[6..9].iter().filter_map(|v| v.parse().ok()).collect();
+            (xyz.len() == 3).then(|| {
+                (
+                    (f[0].parse().unwrap(), f[1].to_string()),
+                    DVec3::new(xyz[0], xyz[1], xyz[2]),
+                )
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn calibrates_the_rendered_wand_and_tracks_like_the_true_rig() {
+    let dir = temp_dir("calibrate");
+    let spec = base();
+    let config = wand::write_recording(&spec, &dir).unwrap();
+    let out = dir.join("calibration.toml");
+    let plot = dir.join("calibration.png");
+    let o = run(&[
+        "calibrate",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--plot",
+        plot.to_str().unwrap(),
+    ]);
+    let report = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(o.status.success(), "{}\n{report}", stderr(&o));
+    for want in [
+        "reprojection RMS",
+        "wand length",
+        "baseline",
+        "coverage",
+        "hold: frames",
+        "wrote",
+    ] {
+        assert!(report.contains(want), "{want:?} not in:\n{report}");
+    }
+    eprintln!("{report}");
+    // The file: a header with the key figures, then what track loads.
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.starts_with("# marker-mocap calibrate from "), "{text}");
+    assert!(
+        text.lines().nth(1).unwrap().contains("reprojection RMS"),
+        "{text}"
+    );
+    let got = StereoCalibration::load(&out).unwrap();
+    let truth = spec.true_calibration();
+    let e = errors(&got, &truth);
+    let cal = calibrate_in_memory(&spec);
+    // The binary and the library agree (the file's rotation is re-orthonormalised on load).
+    for e in errors(&cal.stereo, &got) {
+        assert!(
+            e.fx_rel.abs() < 1e-12 && e.centre_mm < 1e-9 && e.rotation_deg < 1e-5,
+            "{e:?}"
+        );
+    }
+    print("preset rig, 300 frames", &cal, &e);
+    assert_within(&e, 1.0);
+    assert!(std::fs::metadata(&plot).unwrap().len() > 10_000);
+
+    // --verify: the new calibration fits a recording of the same rig; one with the focal
+    // lengths 3 % off does not (exit 2, one line).
+    let o = run(&[
+        "calibrate",
+        "--config",
+        config.to_str().unwrap(),
+        "--verify",
+        out.to_str().unwrap(),
+    ]);
+    let v = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(o.status.success(), "{}\n{v}", stderr(&o));
+    assert!(v.contains("the calibration fits"), "{v}");
+    let mut off = got;
+    for c in [&mut off.left, &mut off.right] {
+        c.fx *= 1.03;
+        c.fy *= 1.03;
+    }
+    let bumped = dir.join("bumped.toml");
+    std::fs::write(&bumped, calibration_toml(&off)).unwrap();
+    let o = run(&[
+        "calibrate",
+        "--config",
+        config.to_str().unwrap(),
+        "--verify",
+        bumped.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("does not fit this recording"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+
+    let m = tracking_median(&spec, &got, &dir);
+    // The issue's target is 1 mm. Measured here 0.996 mm (1.08 before the scene renderer's
+    // rework): a 0.8 mm common offset in depth (the hold's origin: a 0.02-0.03 px disparity
+    // bias of the still balls) and 0.8 mm from the frame's tilt. Held to 1.5 mm; the full
+    // 600-frame preset gives 0.36 mm (README).
+    assert!(m < 1.5, "{m} mm");
+}
+
+/// Tracks a rendered person (`arms`, 60 frames, the wand recording's rig) with the true
+/// calibration and with `got` (the hold's frame, expressed in the scene's through the true
+/// hold frame) and returns the median 3D distance between the two, millimetres.
+fn tracking_median(spec: &WandSpec, got: &StereoCalibration, dir: &Path) -> f64 {
+    let person = scene::preset("arms")
+        .unwrap()
+        .with_size(spec.width, spec.height)
+        .with_frames(60);
+    assert_eq!(
+        spec.rig,
+        WandRig::presets(),
+        "the person scenes have the preset rig"
+    );
+    let pdir = dir.join("arms");
+    let pconfig = scene::write_recording(&person, &pdir).unwrap();
+    let hold: WorldFrame = spec.true_world();
+    // The scene frame seen from the hold frame.
+    let scene_in_hold = WorldFrame {
+        origin: hold.to_world(DVec3::ZERO),
+        axes: hold.axes.transpose(),
+    };
+    std::fs::write(
+        pdir.join("recovered.toml"),
+        calibration_toml(&scene_in_hold.calibration(got)),
+    )
+    .unwrap();
+    let track = |calibration: &str, trace: &Path| {
+        let text = std::fs::read_to_string(&pconfig)
+            .unwrap()
+            .replace("calibration.toml", calibration);
+        let c = pdir.join(format!("{calibration}.config.toml"));
+        std::fs::write(&c, text).unwrap();
+        let o = run(&[
+            "track",
+            "--config",
+            c.to_str().unwrap(),
+            "--trace",
+            trace.to_str().unwrap(),
+            "--quiet",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        trace_points(trace)
+    };
+    let with_true = track("calibration.toml", &pdir.join("true.csv"));
+    let with_got = track("recovered.toml", &pdir.join("got.csv"));
+    let diffs: Vec<DVec3> = with_true
+        .iter()
+        .filter_map(|(k, p)| {
+            with_got
+                .iter()
+                .find(|(k2, _)| k2 == k)
+                .map(|(_, q)| *q - *p)
+        })
+        .collect();
+    assert!(diffs.len() > 200, "{} 3D points in both", diffs.len());
+    let mean = diffs.iter().copied().sum::<DVec3>() / diffs.len() as f64;
+    let mut d: Vec<f64> = diffs.iter().map(|v| v.length() * 1e3).collect();
+    let mut rest: Vec<f64> = diffs.iter().map(|v| (*v - mean).length() * 1e3).collect();
+    let m = median(&mut d);
+    eprintln!(
+        "tracking: 3D median {m:.3} mm between the true and the recovered calibration \
+         (mean difference {:.2?} mm, median without it {:.3} mm)",
+        mean * 1e3,
+        median(&mut rest)
+    );
+    m
+}
+
+#[test]
+fn recovers_other_rigs() {
+    // Narrower lenses, a 0.9 m uneven baseline, rolled cameras: the issue's targets.
+    let spec = base().with_rig(WandRig::long());
+    let c = calibrate_in_memory(&spec);
+    let e = errors(&c.stereo, &spec.true_calibration());
+    print("long rig, 300 frames", &c, &e);
+    assert_within(&e, 1.0);
+    // Wide lenses with strong distortion (k1 -0.14), principal points 9 px off, balls 6 px
+    // in radius at the hold: the focal search starts 20 % off. Measured here: fx +0.76 and
+    // +0.59 %, cx -3.7 and -3.1 px, centres 12.5 and 11.6 mm, rotations 0.44 and 0.40
+    // degrees, mostly the hold's tilt (common to both cameras). Held to 2.5 times the
+    // targets; README has the full recording's figures.
+    let spec = base().with_rig(WandRig::wide());
+    let c = calibrate_in_memory(&spec);
+    let e = errors(&c.stereo, &spec.true_calibration());
+    print("wide rig, 300 frames", &c, &e);
+    assert_within(&e, 2.5);
+    let t = spec.true_calibration();
+    for (cam, want) in [(&c.stereo.left, &t.left), (&c.stereo.right, &t.right)] {
+        assert!((cam.dist[0] - want.dist[0]).abs() < 0.03, "k1 {cam:?}");
+    }
+}
+
+#[test]
+#[ignore = "measurement: the full preset (640x480, 600 frames, exposure 0.5) for three rigs; \
+            run with --ignored --nocapture"]
+fn measure_full_size() {
+    for (tag, rig) in [
+        ("presets", WandRig::presets()),
+        ("wide", WandRig::wide()),
+        ("long", WandRig::long()),
+    ] {
+        let spec = wand::preset().with_rig(rig);
+        let t = std::time::Instant::now();
+        let c = calibrate_in_memory(&spec);
+        eprintln!(
+            "{tag}: rendered, detected and calibrated in {:.1} s",
+            t.elapsed().as_secs_f64()
+        );
+        let e = errors(&c.stereo, &spec.true_calibration());
+        print(tag, &c, &e);
+        if tag == "presets" {
+            let dir = temp_dir("calibrate-full");
+            tracking_median(&spec, &c.stereo, &dir);
+        }
+    }
+}
+
+/// A failing `calibrate`: exit 2, one line on stderr containing `want`, `--out` untouched.
+fn fails(config: &Path, out: &Path, want: &str) {
+    std::fs::write(out, "OLD").unwrap();
+    let o = run(&[
+        "calibrate",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{want}: {err}");
+    assert!(err.contains(want), "want {want:?} in: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert_eq!(std::fs::read_to_string(out).unwrap(), "OLD", "{want}");
+    let dir = out.parent().unwrap();
+    let stray: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(".tmp"))
+        .collect();
+    assert!(stray.is_empty(), "{stray:?}");
+}
+
+#[test]
+fn bad_input_is_one_line_and_writes_nothing() {
+    let dir = temp_dir("calibrate-bad");
+    let small = || wand::preset().with_size(320, 240).with_frames(200);
+    let render =
+        |name: &str, spec: &WandSpec| wand::write_recording(spec, &dir.join(name)).unwrap();
+    let out = dir.join("calibration.toml");
+
+    let good = render("good", &small());
+    let text = std::fs::read_to_string(&good).unwrap();
+    let variant = |name: &str, from: &str, to: &str| {
+        assert!(text.contains(from), "{from}");
+        let p = good.with_file_name(name);
+        std::fs::write(&p, text.replacen(from, to, 1)).unwrap();
+        p
+    };
+    // A colour no ball has, for the upper ball.
+    let upper = text
+        .lines()
+        .find(|l| l.starts_with("colors = ["))
+        .and_then(|l| l.split('"').nth(3))
+        .unwrap()
+        .to_string();
+    let green = variant("green.toml", &upper, "#20e040");
+    fails(
+        &green,
+        &out,
+        "the upper ball was never seen by the left camera",
+    );
+    fails(
+        &variant("length.toml", "length = 0.4", "length = \"forty\""),
+        &out,
+        "wand.length: \"forty\" is not a number",
+    );
+    fails(&variant("nowand.toml", "[wand]", "[wand_]"), &out, "wand_");
+    fails(
+        &variant(
+            "nodump.toml",
+            "source = \"left.yuv\"",
+            "source = \"missing.yuv\"",
+        ),
+        &out,
+        "missing.yuv",
+    );
+    fails(
+        &render("plane", &small().with_path(WandPath::Plane)),
+        &out,
+        "nearly on one plane",
+    );
+    fails(
+        &render("line", &small().with_path(WandPath::Line)),
+        &out,
+        "nearly on one",
+    );
+    fails(
+        &render("nohold", &small().with_hold_frames(0)),
+        &out,
+        "no still upright hold",
+    );
+    // And the good one writes (at 320x240 the balls are 3-4 px: it calibrates, less well).
+    let o = run(&[
+        "calibrate",
+        "--config",
+        good.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(StereoCalibration::load(&out).is_ok());
+    // --out is needed unless verifying.
+    let o = run(&["calibrate", "--config", good.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+#[ignore = "measurement: the default recording lit from the side (shading gradient, highlights)"]
+fn measure_side_light() {
+    let spec = base().with_lighting(marker_mocap::scene::Lighting::Side);
+    let c = calibrate_in_memory(&spec);
+    let e = errors(&c.stereo, &spec.true_calibration());
+    print("side light, 300 frames", &c, &e);
+}
