@@ -128,12 +128,46 @@ pub struct MarkerConfig {
     pub name: String,
     /// sRGB colour of the marker as the camera sees it.
     pub color: [u8; 3],
+    /// The colour as the left / right camera sees it, where the two differ (two webcams
+    /// rarely render a colour alike); `None` means `color`.
+    pub color_left: Option<[u8; 3]>,
+    pub color_right: Option<[u8; 3]>,
     /// Defaults, then `[tracker]`, then this marker's `[marker.tracker]`.
     pub params: MarkerParams,
 }
 
 impl MarkerConfig {
-    /// What a camera's tracker is given of this marker.
+    /// A marker of one colour in both cameras.
+    pub fn new(name: impl Into<String>, color: [u8; 3], params: MarkerParams) -> MarkerConfig {
+        MarkerConfig {
+            name: name.into(),
+            color,
+            color_left: None,
+            color_right: None,
+            params,
+        }
+    }
+
+    /// The colour the left (`right == false`) or right camera's tracker looks for.
+    pub fn color_in(&self, right: bool) -> [u8; 3] {
+        let own = if right {
+            self.color_right
+        } else {
+            self.color_left
+        };
+        own.unwrap_or(self.color)
+    }
+
+    /// What the left (`right == false`) or right camera's tracker is given of this marker.
+    pub fn spec_for(&self, right: bool) -> MarkerSpec {
+        MarkerSpec {
+            name: self.name.clone(),
+            color: self.color_in(right),
+            params: self.params,
+        }
+    }
+
+    /// What a camera's tracker is given of this marker, with its common `color`.
     pub fn spec(&self) -> MarkerSpec {
         MarkerSpec {
             name: self.name.clone(),
@@ -143,9 +177,14 @@ impl MarkerConfig {
     }
 }
 
-/// The tracker's view of every configured marker.
+/// The tracker's view of every configured marker, in their common colours.
 pub fn marker_specs(markers: &[MarkerConfig]) -> Vec<MarkerSpec> {
     markers.iter().map(MarkerConfig::spec).collect()
+}
+
+/// The left (`right == false`) or right camera tracker's view of every configured marker.
+pub fn marker_specs_for(markers: &[MarkerConfig], right: bool) -> Vec<MarkerSpec> {
+    markers.iter().map(|m| m.spec_for(right)).collect()
 }
 
 /// Stereo stage parameters.
@@ -431,6 +470,8 @@ impl Config {
             markers.push(MarkerConfig {
                 name,
                 color,
+                color_left: None,
+                color_right: None,
                 params,
             });
         }
@@ -1190,6 +1231,8 @@ particles = 50
         let m = |name: &str, color| MarkerConfig {
             name: name.into(),
             color,
+            color_left: None,
+            color_right: None,
             params: MarkerParams::default(),
         };
         let out = with_marker_colors(

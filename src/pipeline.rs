@@ -19,6 +19,46 @@ use crate::pose::{JointAngles, ARM_MARKERS};
 use crate::stereo::StereoCalibration;
 use crate::track::{CameraTracker, MarkerState, MarkerView, NoSuchMarker};
 
+/// Which camera's view of a colour a change is for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Cameras {
+    Both,
+    Left,
+    Right,
+}
+
+/// Why [`Pipeline::set_color_in`] refused a colour.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ColorChangeError {
+    NoSuchMarker(NoSuchMarker),
+    /// In one camera the new colour would join marker `index` to a same-colour group it
+    /// is not in for the other camera.
+    Grouping {
+        index: usize,
+    },
+}
+
+impl std::fmt::Display for ColorChangeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ColorChangeError::NoSuchMarker(e) => e.fmt(f),
+            ColorChangeError::Grouping { index } => write!(
+                f,
+                "marker {index}: that colour would group it with other markers in one camera \
+                 only; same-colour markers must share their colour in both cameras"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for ColorChangeError {}
+
+impl From<NoSuchMarker> for ColorChangeError {
+    fn from(e: NoSuchMarker) -> Self {
+        ColorChangeError::NoSuchMarker(e)
+    }
+}
+
 /// Seed used when the user gives none.
 pub const DEFAULT_SEED: u64 = 0x6d61_726b_6572;
 
@@ -90,8 +130,24 @@ impl Pipeline {
                 ..AssocParams::default()
             },
         );
-        let left = CameraTracker::new(&specs, config.left.width, config.left.height, seed, 0);
-        let right = left.sibling(&specs, config.right.width, config.right.height, seed, 1);
+        // Each camera looks for the colours as it renders them; with the same colours in
+        // both, the right tracker shares the left's region table (a few ms to build).
+        let (lspecs, rspecs) = (
+            crate::config::marker_specs_for(markers, false),
+            crate::config::marker_specs_for(markers, true),
+        );
+        let (lw, lh, rw, rh) = (
+            config.left.width,
+            config.left.height,
+            config.right.width,
+            config.right.height,
+        );
+        let left = CameraTracker::new(&lspecs, lw, lh, seed, 0);
+        let right = if lspecs == rspecs {
+            left.sibling(&rspecs, rw, rh, seed, 1)
+        } else {
+            CameraTracker::new(&rspecs, rw, rh, seed, 1)
+        };
         let unknown = MarkerResult {
             left: MarkerView::UNKNOWN,
             right: MarkerView::UNKNOWN,
@@ -238,14 +294,86 @@ impl Pipeline {
     }
 
     /// Changes marker `i`'s colour in both cameras (see [`CameraTracker::set_color`]):
-    /// the region table is rebuilt once, by the left tracker, and shared with the right.
-    /// Call between frames; costs one table build (20-40 ms on an x86 build box).
-    pub fn set_color(&mut self, i: usize, rgb: [u8; 3]) -> Result<(), NoSuchMarker> {
-        self.left.set_color(i, rgb)?;
-        let table = self.left.region_table().clone();
-        self.right.set_color_sharing(i, rgb, table)?;
+    /// the region table is rebuilt once, by the left tracker, and shared with the right
+    /// when the two cameras then look for the same colours. Call between frames; costs one
+    /// table build (20-40 ms on an x86 build box).
+    pub fn set_color(&mut self, i: usize, rgb: [u8; 3]) -> Result<(), ColorChangeError> {
+        self.set_color_in(i, Cameras::Both, rgb)
+    }
+
+    /// Changes marker `i`'s colour as one camera (or both) sees it. For one camera the
+    /// change is for `i`'s whole same-colour group there (the group's markers share their
+    /// colour by definition); for both, for `i` alone, which may leave or join a group.
+    /// The groups must stay the same in both cameras (the association pairs a group's
+    /// regions across the views): a change that groups markers differently in one camera
+    /// is refused and undone.
+    pub fn set_color_in(
+        &mut self,
+        i: usize,
+        cameras: Cameras,
+        rgb: [u8; 3],
+    ) -> Result<(), ColorChangeError> {
+        let count = self.left.marker_count();
+        let before = [self.left.color(i), self.right.color(i)];
+        let (Some(old_l), Some(old_r)) = (before[0], before[1]) else {
+            return Err(ColorChangeError::NoSuchMarker(NoSuchMarker {
+                index: i,
+                markers: count,
+            }));
+        };
+        let members: heapless::Vec<usize, { crate::track::MAX_MARKERS }> = match cameras {
+            Cameras::Both => std::iter::once(i).collect(),
+            Cameras::Left => (0..count)
+                .filter(|&j| self.left.group_of(j) == self.left.group_of(i))
+                .collect(),
+            Cameras::Right => (0..count)
+                .filter(|&j| self.right.group_of(j) == self.right.group_of(i))
+                .collect(),
+        };
+        let old: heapless::Vec<([u8; 3], [u8; 3]), { crate::track::MAX_MARKERS }> = members
+            .iter()
+            .map(|&j| {
+                (
+                    self.left.color(j).unwrap_or(old_l),
+                    self.right.color(j).unwrap_or(old_r),
+                )
+            })
+            .collect();
+        for (&j, &(l, r)) in members.iter().zip(&old) {
+            let (new_l, new_r) = match cameras {
+                Cameras::Both => (rgb, rgb),
+                Cameras::Left => (rgb, r),
+                Cameras::Right => (l, rgb),
+            };
+            self.recolor(j, new_l, new_r)?;
+        }
+        let same_groups = (0..count).all(|a| {
+            (0..count).all(|b| {
+                (self.left.group_of(a) == self.left.group_of(b))
+                    == (self.right.group_of(a) == self.right.group_of(b))
+            })
+        });
+        if !same_groups {
+            for (&j, &(l, r)) in members.iter().zip(&old) {
+                self.recolor(j, l, r)?;
+            }
+            return Err(ColorChangeError::Grouping { index: i });
+        }
         self.assoc.colors_changed(&self.left);
         Ok(())
+    }
+
+    fn recolor(&mut self, i: usize, l: [u8; 3], r: [u8; 3]) -> Result<(), NoSuchMarker> {
+        self.left.set_color(i, l)?;
+        let shared = (0..self.left.marker_count())
+            .all(|k| self.left.color(k) == self.right.color(k) || k == i)
+            && l == r;
+        if shared {
+            let table = self.left.region_table().clone();
+            self.right.set_color_sharing(i, r, table)
+        } else {
+            self.right.set_color(i, r)
+        }
     }
 
     /// The association stage (its body model, scan counts).
@@ -290,5 +418,41 @@ mod tests {
             assert_eq!(t.group_count(), 3);
         }
         assert!(p.set_color(6, shoulder).is_err());
+    }
+
+    #[test]
+    fn a_colour_for_one_camera_changes_that_camera_only() {
+        let spec = scene::preset("tpose").unwrap().with_size(160, 120);
+        let tmp = tempfile::Builder::new()
+            .prefix("mm-pipeline-setcolor-in-")
+            .tempdir()
+            .unwrap();
+        let path = scene::write_recording(&spec.with_frames(1), tmp.path()).unwrap();
+        let config = Config::load(&path).unwrap();
+        let cal = StereoCalibration::load(&config.calibration_file).unwrap();
+        let mut p = Pipeline::new(&config, cal, 1);
+        let (l0, r0) = (config.markers[0].color, config.markers[3].color);
+        assert_eq!(l0, r0, "l_shoulder and r_shoulder share a colour");
+        // The shoulders a little redder in the right camera: both of them, still one group.
+        let redder = [l0[0].saturating_add(12), l0[1], l0[2]];
+        p.set_color_in(0, Cameras::Right, redder).unwrap();
+        assert_eq!(p.left().color(0), Some(l0));
+        assert_eq!(p.right().color(0), Some(redder));
+        assert_eq!(p.right().color(3), Some(redder));
+        assert_eq!(p.right().group_of(0), p.right().group_of(3));
+        assert!(!Arc::ptr_eq(
+            p.left().region_table(),
+            p.right().region_table()
+        ));
+        // The shoulders in the left camera given the elbows' colour there would join the
+        // elbows' group in that camera only: refused and undone.
+        let elbow = p.left().color(1).unwrap();
+        assert_eq!(
+            p.set_color_in(0, Cameras::Left, elbow),
+            Err(ColorChangeError::Grouping { index: 0 })
+        );
+        assert_eq!(p.left().color(0), Some(l0));
+        assert_eq!(p.left().color(3), Some(l0));
+        assert_ne!(p.left().group_of(0), p.left().group_of(1));
     }
 }

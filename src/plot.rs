@@ -468,6 +468,8 @@ mod tests {
         let markers = [MarkerConfig {
             name: "r_hand".into(),
             color: [40, 80, 220],
+            color_left: None,
+            color_right: None,
             params: MarkerParams::default(),
         }];
         let rgb = render(&recording(), &markers, [(64, 48); 2], (400, 300)).unwrap();

@@ -340,6 +340,8 @@ mod tests {
         MarkerConfig {
             name: name.into(),
             color: RED,
+            color_left: None,
+            color_right: None,
             params: MarkerParams::default(),
         }
     }

@@ -483,6 +483,8 @@ impl Proposal {
             .map(|m| MarkerConfig {
                 name: m.name.clone(),
                 color: m.rgb,
+                color_left: None,
+                color_right: None,
                 params: *p,
             })
             .collect()
