@@ -446,9 +446,46 @@ impl Assoc {
                 }
             }
         }
-        let (_, lb, rb, p) = best?;
-        in_depth_range(cal, p.world)?;
-        Some((Some(lb), Some(rb), p))
+        if let Some((_, lb, rb, p)) = best {
+            in_depth_range(cal, p.world)?;
+            return Some((Some(lb), Some(rb), p));
+        }
+        // A ball in one view whose other view is in front of a region of its colour.
+        let mut best: Option<(f64, Blob, Blob, Side, Pairing)> = None;
+        for side in [Side::Left, Side::Right] {
+            let (t, other) = match side {
+                Side::Left => (left, right),
+                Side::Right => (right, left),
+            };
+            for b in t.blobs(g) {
+                if !b.is_marker_like() || self.claimed(i, side, t, b) {
+                    continue;
+                }
+                let at = Point { x: b.cx, y: b.cy };
+                let Some((seed, p)) = self.inside_region(i, side, at, other, cal) else {
+                    continue;
+                };
+                // The anchor region must be the marker's size where the ray puts it.
+                let z = camera(cal, side).to_camera(p.world).z;
+                let k = super::start::blob_radius_px(b) * z / camera(cal, side).fx / p.radius_m;
+                if !(1.0 / RADIUS_FACTOR..=RADIUS_FACTOR).contains(&k) {
+                    continue;
+                }
+                let Some(cost) = self.fit(i, &p) else {
+                    continue;
+                };
+                if best.as_ref().is_none_or(|(c, ..)| cost < *c) {
+                    best = Some((cost, *b, seed, side, p));
+                }
+            }
+        }
+        if let Some((_, b, seed, side, p)) = best {
+            return Some(match side {
+                Side::Left => (Some(b), Some(seed), p),
+                Side::Right => (Some(seed), Some(b), p),
+            });
+        }
+        None
     }
 }
 

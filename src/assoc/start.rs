@@ -176,6 +176,8 @@ impl Assoc {
                     dx.hypot(dy) <= limit
                 })
             }
+            // A marker left out of the layout both times.
+            (None, None) => self.role[i].is_some(),
             _ => false,
         });
         if !same {
@@ -186,15 +188,11 @@ impl Assoc {
         for i in 0..self.n {
             self.start.last[i] = found[i].map(|(c, _)| centres(&c));
         }
-        if self.arm.iter().all(Option::is_some) {
-            let pts = self.arm.map(|i| {
-                let i = i.unwrap_or(0);
-                found[i].map_or(DVec3::ZERO, |(c, _)| c.world)
-            });
+        if let Some(model) = self.partial_body(&found) {
             if self.start.models.is_full() {
                 self.start.models.remove(0);
             }
-            let _ = self.start.models.push(BodyModel::measure(&pts));
+            let _ = self.start.models.push(model);
         }
         // One layout alone passes every check: start now. Else the same one must come
         // back frame after frame.
@@ -202,9 +200,18 @@ impl Assoc {
             return;
         }
 
-        // Start: every marker's particles over its regions in both views.
+        // Start: every marker's particles over its regions in both views. A marker left
+        // out of the layout is lost from the start, to be found by recovery.
+        let radii: HVec<f64, MAX_MARKERS> = found.iter().flatten().map(|(_, r)| *r).collect();
+        let mean_radius = radii.iter().sum::<f64>() / radii.len().max(1) as f64;
         for i in 0..self.n {
             let Some((c, radius_m)) = found[i] else {
+                self.memory[i] = Memory {
+                    radius_m: mean_radius,
+                    ..Memory::default()
+                };
+                left.lose(i);
+                right.lose(i);
                 continue;
             };
             let (lb, rb) = {
@@ -245,18 +252,14 @@ impl Assoc {
         for i in 0..self.n {
             self.group[i] = left.group_of(i).unwrap_or(0);
         }
-        if self.arm.iter().all(Option::is_some) {
-            self.body = BodyModel::median(&self.start.models);
-        } else {
-            // Some arm markers are not configured: their segments are not checked, the
-            // others' are, with lengths measured where both ends exist.
-            self.body = self.partial_body(&found);
-        }
+        self.body = BodyModel::median(&self.start.models);
         self.started = true;
     }
 
-    /// The lengths of the segments whose two ends are configured. The others stay 0 and
-    /// are never checked: a segment is checked only when both its markers have points.
+    /// The segment lengths of a layout. A segment whose marker was left out takes the
+    /// other arm's length (people are close to symmetric; the first frames with every
+    /// marker measure it again); one of a marker the rig does not have stays 0 and is
+    /// never checked (a segment is checked only when both its markers have points).
     fn partial_body(&self, found: &[Option<(Candidate, f64)>; MAX_MARKERS]) -> Option<BodyModel> {
         let pts = self
             .arm
@@ -265,6 +268,37 @@ impl Assoc {
             return None;
         }
         let mut lengths = [0.0; 5];
+        for (s, seg) in crate::body::SEGMENTS.iter().enumerate() {
+            if let (Some(a), Some(b)) = (pts[seg.a], pts[seg.b]) {
+                lengths[s] = a.distance(b);
+            }
+        }
+        // A marker left out of the T-pose stands on the line between its neighbours, at its
+        // mirror's distance: the lengths are measured to that point.
+        let mut pts = pts;
+        use crate::body::{L_ELBOW, L_HAND, L_SHOULDER, R_ELBOW, R_HAND, R_SHOULDER};
+        let mirror = |s: usize| lengths[crate::body::MIRROR_SEGMENT[s]];
+        for (missing, from, toward, seg) in [
+            (R_SHOULDER, R_ELBOW, L_SHOULDER, 3),
+            (L_SHOULDER, L_ELBOW, R_SHOULDER, 1),
+            (R_ELBOW, R_SHOULDER, R_HAND, 3),
+            (L_ELBOW, L_SHOULDER, L_HAND, 1),
+            (R_HAND, R_ELBOW, R_SHOULDER, 4),
+            (L_HAND, L_ELBOW, L_SHOULDER, 2),
+        ] {
+            if pts[missing].is_some() || self.arm[missing].is_none() {
+                continue;
+            }
+            if let (Some(a), Some(b)) = (pts[from], pts[toward]) {
+                // Hands go on past the elbow, away from the shoulder.
+                let dir = if missing == R_HAND || missing == L_HAND {
+                    (a - b).normalize_or_zero()
+                } else {
+                    (b - a).normalize_or_zero()
+                };
+                pts[missing] = Some(a + dir * mirror(seg));
+            }
+        }
         for (s, seg) in crate::body::SEGMENTS.iter().enumerate() {
             if let (Some(a), Some(b)) = (pts[seg.a], pts[seg.b]) {
                 lengths[s] = a.distance(b);
@@ -299,12 +333,37 @@ impl Assoc {
                 Some(plain.get(g)?.as_slice())
             });
             let image_right = cal.left.rotation.row(0);
-            let found = tpose::search(&Layout {
-                candidates,
-                image_right,
-                up: DVec3::Y,
-                ranges: HUMAN,
-            })?;
+            let layout = |max_missing| {
+                tpose::search(&Layout {
+                    candidates,
+                    image_right,
+                    up: DVec3::Y,
+                    ranges: HUMAN,
+                    max_missing,
+                })
+            };
+            // All of them if they can be had; else one left out (hidden at the start, or in
+            // front of a region of its colour), else one per arm; such a start is confirmed
+            // over frames.
+            let found = match layout(0) {
+                Some(f) => f,
+                None => {
+                    unique = false;
+                    match layout(1) {
+                        Some(f) => f,
+                        None => {
+                            let f = layout(2)?;
+                            let gone = |m: usize| self.arm[m].is_some() && f.pick[m].is_none();
+                            let left_arm = (0..3).filter(|&m| gone(m)).count();
+                            let right_arm = (3..6).filter(|&m| gone(m)).count();
+                            if left_arm > 1 || right_arm > 1 {
+                                return None;
+                            }
+                            f
+                        }
+                    }
+                }
+            };
             unique &= found.passed == 1;
             for (r, pick) in found.pick.iter().enumerate() {
                 let (Some(i), Some(k)) = (self.arm[r], pick) else {
@@ -351,7 +410,8 @@ impl Assoc {
                 out[i] = Some(c);
             }
         }
-        if (0..self.n).any(|i| out[i].is_none()) {
+        // Every marker outside the arm model, and all but the layout's missing one inside.
+        if (0..self.n).any(|i| out[i].is_none() && self.role[i].is_none()) {
             return None;
         }
         Some((out, unique))

@@ -257,3 +257,32 @@ fn swapped_hands_in_one_view_are_swapped_back() {
         assert!(v[m].world.unwrap().distance(tpose()[m]) < 0.05);
     }
 }
+
+#[test]
+fn a_marker_hidden_at_the_start_is_found_when_it_shows() {
+    let mut rig = Rig::new();
+    // The right shoulder hidden (behind something) while the T-pose is held.
+    let without: Vec<_> = person(&tpose())
+        .into_iter()
+        .enumerate()
+        .filter(|(m, _)| *m != 3)
+        .map(|(_, b)| b)
+        .collect();
+    for f in 0..2 {
+        let v = rig.step(&without);
+        assert!(v.iter().all(|v| v.status == Status::Searching), "frame {f}");
+    }
+    // Five of six, the same three frames in a row: start; the sixth is lost.
+    let v = rig.step(&without);
+    assert_eq!(v[3].status, Status::Lost, "{v:?}");
+    for m in [0, 1, 2, 4, 5] {
+        assert_eq!(v[m].status, Status::Tracked, "{m}: {:?}", v[m]);
+    }
+    // Its segments were taken from the other arm's and the line: shoulders about 0.4 m.
+    let body = rig.assoc.body().unwrap();
+    assert!((body.lengths[0] - 0.4).abs() < 0.05, "{:?}", body.lengths);
+    // It shows: found within the frame, at its place.
+    let v = rig.step(&person(&tpose()));
+    assert_eq!(v[3].status, Status::Tracked, "{:?}", v[3]);
+    assert!(v[3].world.unwrap().distance(tpose()[3]) < 0.05);
+}

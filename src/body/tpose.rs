@@ -41,6 +41,9 @@ pub const MIN_GAP_M: f64 = 0.06;
 /// depth).
 pub const SIGMAS: f64 = 2.0;
 
+/// What leaving a marker out of a layout costs (a whole layout passes at a few units).
+pub const MISSING_COST: f64 = 10.0;
+
 /// One 3D candidate for a marker: a stereo pair of regions.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Candidate {
@@ -68,6 +71,9 @@ pub struct Layout<'a> {
     /// World up (+Y in the calibration's frame).
     pub up: DVec3,
     pub ranges: HumanRanges,
+    /// Markers (that the rig has) the layout may leave out: hidden at the start, or in
+    /// front of a region of their colour. Each one left out costs [`MISSING_COST`].
+    pub max_missing: usize,
 }
 
 /// The best T-pose found.
@@ -81,6 +87,8 @@ pub struct Found {
     pub runner_up: Option<f64>,
     /// Assignments that passed every check.
     pub passed: u32,
+    /// Markers the rig has that this layout leaves out (`pick` is `None` for them).
+    pub missing: usize,
 }
 
 /// Search order: shoulders, elbows, hands.
@@ -91,6 +99,8 @@ const LINE: [usize; 6] = [R_HAND, R_ELBOW, R_SHOULDER, L_SHOULDER, L_ELBOW, L_HA
 struct State<'a> {
     layout: &'a Layout<'a>,
     pick: [Option<usize>; 6],
+    /// Markers left out so far on this branch.
+    missing: usize,
     best: Option<([Option<usize>; 6], f64)>,
     runner_up: Option<f64>,
     passed: u32,
@@ -104,6 +114,7 @@ pub fn search(layout: &Layout) -> Option<Found> {
     let mut st = State {
         layout,
         pick: [None; 6],
+        missing: 0,
         best: None,
         runner_up: None,
         passed: 0,
@@ -114,12 +125,16 @@ pub fn search(layout: &Layout) -> Option<Found> {
         let c = layout.candidates[m]?;
         Some(c[pick[m]?].world)
     });
+    let missing = (0..6)
+        .filter(|&m| layout.candidates[m].is_some() && pick[m].is_none())
+        .count();
     Some(Found {
         pick,
         points,
         cost,
         runner_up: st.runner_up,
         passed: st.passed,
+        missing,
     })
 }
 
@@ -168,6 +183,11 @@ fn descend(st: &mut State, depth: usize, cost: f64) {
         }
     }
     st.pick[m] = None;
+    if st.missing < st.layout.max_missing {
+        st.missing += 1;
+        descend(st, depth + 1, cost + MISSING_COST);
+        st.missing -= 1;
+    }
 }
 
 /// Checks of the segments that end at the marker just chosen, `m`; `None` if one fails,
@@ -319,6 +339,7 @@ mod tests {
             image_right: DVec3::X,
             up: DVec3::Y,
             ranges: HUMAN,
+            max_missing: 0,
         }
     }
 
@@ -399,6 +420,27 @@ mod tests {
     }
 
     #[test]
+    fn one_hidden_marker_may_be_left_out_when_allowed() {
+        // The right shoulder's region is missing (in front of a poster of its colour).
+        let s = vec![cand(T[0], 0, 1, 1)];
+        let e = group(1, T[4], T[1], &[]);
+        let h = group(2, T[5], T[2], &[]);
+        let mut l = layout([&s, &e, &h]);
+        assert!(search(&l).is_none(), "all six are needed by default");
+        l.max_missing = 1;
+        let f = search(&l).expect("five of six");
+        assert_eq!(f.missing, 1);
+        assert_eq!(f.pick[3], None);
+        for m in [0, 1, 2, 4, 5] {
+            assert!(f.points[m].unwrap().distance(T[m]) < 1e-12, "{m}");
+        }
+        // Leaving out a marker that has a fitting region is never the cheaper layout.
+        let s = group(0, T[3], T[0], &[]);
+        let f = search(&layout([&s, &e, &h])).unwrap();
+        assert_eq!(f.missing, 0);
+    }
+
+    #[test]
     fn markers_the_rig_lacks_are_skipped() {
         let s = group(0, T[3], T[0], &[]);
         let h = group(2, T[5], T[2], &[]);
@@ -407,9 +449,11 @@ mod tests {
             image_right: DVec3::X,
             up: DVec3::Y,
             ranges: HUMAN,
+            max_missing: 0,
         };
         let f = search(&l).unwrap();
         assert_eq!(f.pick[1], None);
+        assert_eq!(f.missing, 0);
         assert!(f.points[5].unwrap().distance(T[5]) < 1e-12);
     }
 }

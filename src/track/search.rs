@@ -209,6 +209,18 @@ impl CameraTracker {
         };
     }
 
+    /// Marker `i` was not found at the start (the others were): it is lost from now on, so
+    /// recovery looks for it.
+    pub fn lose(&mut self, i: usize) {
+        let Some(m) = self.markers.get_mut(i) else {
+            return;
+        };
+        if m.state == MarkerState::Searching {
+            m.state = MarkerState::Lost;
+        }
+        self.views[i].state = m.state;
+    }
+
     /// Respawns marker `i`'s particles over `blob` (a region from the last scan) and runs
     /// one filter iteration on `frame` without prediction, so this frame's view is the
     /// marker at the region. `recovery` counts it as a recovery (not for the start).
