@@ -90,13 +90,7 @@ impl CameraTracker {
 
         let n = m.particles.len();
         if sum == 0 || low >= m.lost_at {
-            m.state = MarkerState::Lost;
-            m.last_known = Some((own, prev_at[i]));
-            views[i] = MarkerView {
-                state: MarkerState::Lost,
-                recoveries: views[i].recoveries,
-                ..MarkerView::UNKNOWN
-            };
+            lose(m, &mut views[i], own, prev_at[i]);
             return;
         }
 
@@ -119,6 +113,11 @@ impl CameraTracker {
         } else {
             Region::default()
         };
+        if region.merged && region.centre.is_none() {
+            // Inside a large region of its colour with no ball in it.
+            lose(m, &mut views[i], own, prev_at[i]);
+            return;
+        }
         let position = region.centre.unwrap_or(centroid);
         resample(m, sum, rng);
         if region.merged {
@@ -144,6 +143,17 @@ impl CameraTracker {
             low: (low * 255 / n) as u8,
         };
     }
+}
+
+/// Marks a tracked marker lost, remembering where it was last seen.
+fn lose(m: &mut MarkerTrack, view: &mut MarkerView, own: Point, at: u64) {
+    m.state = MarkerState::Lost;
+    m.last_known = Some((own, at));
+    *view = MarkerView {
+        state: MarkerState::Lost,
+        recoveries: view.recoveries,
+        ..MarkerView::UNKNOWN
+    };
 }
 
 /// Radius (Q8 px) of a disk of `area` pixels: `256·sqrt(area/π)`, π ≈ 355/113.
@@ -357,7 +367,17 @@ fn refine<T: AsRef<[u8]>>(
     if ring > MERGED_RING && marked > MERGED_AREA * disk_px.max(1) {
         let radius = m.radius_q8.max(256);
         let seed = most_disk_like(&grid, window, radius, previous);
-        let (fit, ring_fit) = fit_disk(&grid, window, seed, radius);
+        let (fit, ring_fit, held) = fit_disk(&grid, window, seed, radius);
+        // A disk mostly not of the colour is no ball: the marker left (hidden behind
+        // something) and the particles fell into the region.
+        if held < NO_BALL_FILL {
+            return Region {
+                centre: None,
+                area: marked,
+                ring: ring_fit.max(ring),
+                merged: true,
+            };
+        }
         return Region {
             centre: Some(fit),
             area: marked,
@@ -416,6 +436,9 @@ const MERGED_RING: u8 = 90;
 /// ...and the window holds more of the colour than this many balls' worth.
 const MERGED_AREA: u32 = 3;
 
+/// Least fill (0..=255) of the disk fitted in a large region for it to be a ball.
+const NO_BALL_FILL: u8 = 128;
+
 /// Grid cells outside the window.
 const OUTSIDE: u16 = u16::MAX;
 
@@ -424,14 +447,15 @@ const OUTSIDE: u16 = u16::MAX;
 /// the inside is the disk and the ring the annulus from `radius + 1.5` to `radius + 3.5`
 /// px, `k` makes both weigh alike, and only window pixels count. Also the ring's fill at
 /// the fit, 0..=255: near 255 when the ball is wholly inside the region (no outline to
-/// fit), about half when half its outline shows.
-fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point, u8) {
+/// fit), about half when half its outline shows; and the inside's fill, 0..=255: low when
+/// no ball is there at all (the disk sits on a hole in the region).
+fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point, u8, u8) {
     const SIDE: usize = 2 * MAX_WINDOW as usize + 1;
     let [xa, y0, xb, y1, ox, oy] = window;
     let r_in = radius as i64;
     let (ring_lo, ring_hi) = ((radius + 384) as i64, (radius + 896) as i64);
     let reach = ((ring_hi + 255) >> 8) as i32;
-    let score = |c: Point| -> (i64, u8) {
+    let score = |c: Point| -> (i64, u8, u8) {
         let (cx, cy) = ((c.x + 128) >> 8, (c.y + 128) >> 8);
         let (mut inside, mut n_in, mut ring, mut n_ring) = (0i64, 0i64, 0i64, 0i64);
         for y in (cy - reach).max(y0)..=(cy + reach).min(y1) {
@@ -452,12 +476,13 @@ fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point
             }
         }
         let fill = (ring * 255).checked_div(n_ring * 256).unwrap_or(255) as u8;
+        let held = (inside * 255).checked_div(n_in * 256).unwrap_or(0) as u8;
         // Means, so pixels outside the window count for neither.
         let s = inside * 1024 / n_in.max(1) - ring * 1024 / n_ring.max(1);
-        (s, fill)
+        (s, fill, held)
     };
     let mut best = start;
-    let (mut best_s, mut fill) = score(best);
+    let (mut best_s, mut fill, mut held) = score(best);
     for step in [256, 128, 64] {
         for _ in 0..8 {
             let mut moved = false;
@@ -475,9 +500,9 @@ fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point
                     x: best.x + dx * step,
                     y: best.y + dy * step,
                 };
-                let (s, f) = score(c);
+                let (s, f, h) = score(c);
                 if s > best_s {
-                    (best, best_s, fill, moved) = (c, s, f, true);
+                    (best, best_s, fill, held, moved) = (c, s, f, h, true);
                 }
             }
             if !moved {
@@ -485,7 +510,7 @@ fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point
             }
         }
     }
-    (best, fill)
+    (best, fill, held)
 }
 
 /// The pixel of the window whose surroundings look most like a ball of `radius` (Q8):

@@ -631,6 +631,37 @@ mod tests {
     }
 
     #[test]
+    fn a_marker_gone_beside_a_region_of_its_colour_is_not_reported_where_it_was() {
+        // The ball beside a large red cushion goes behind something: the particles fall into
+        // the cushion, and no ball is left to fit where the marker was.
+        let ms = [marker("a", RED)];
+        let mut t = CameraTracker::new(&ms, 128, 96, 3, 0);
+        let cushion = (78.0, 48.0, 22.0, RED);
+        let f = |b: Vec<u8>| YuyvFrame::new_checked(b, 128, 96).unwrap();
+        for k in 0..6 {
+            // The start takes the largest region: the ball comes first, the cushion after.
+            let scene: &[_] = if k < 2 {
+                &[(44.0, 48.0, 6.0, RED)]
+            } else {
+                &[(44.0, 48.0, 6.0, RED), cushion]
+            };
+            let v = t.step(&f(frame(128, 96, scene)))[0];
+            let p = v.position.expect("tracked beside the cushion");
+            assert!((p.u() - 44.0).abs() < 1.0, "{p:?}");
+        }
+        let mut stale = 0;
+        for k in 0..12 {
+            let v = t.step(&f(frame(128, 96, &[cushion])))[0];
+            if let Some(p) = v.position {
+                if (p.u() - 44.0).abs() < 4.0 && (p.v() - 48.0).abs() < 4.0 {
+                    stale += 1;
+                }
+            }
+            assert!(stale <= 2, "frame {k}: still reported where it vanished");
+        }
+    }
+
+    #[test]
     fn same_seed_same_result() {
         let ms = [marker("a", RED)];
         let run = || {
