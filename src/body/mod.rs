@@ -15,10 +15,13 @@
 //!   uncertainty of the two points ([`PointEstimate`]);
 //! - [`best_on_ray`]: the point on a camera ray that best fits the segments to known
 //!   neighbours and a predicted position: how a marker seen in one view only is checked
-//!   against the body.
+//!   against the body;
+//! - [`pairing`]: a region of a colour in each view as one ball in 3D, the candidates the
+//!   T-pose search looks through.
 //!
 //! Everything is `f64` on a handful of points; nothing allocates.
 
+pub mod pairing;
 pub mod tpose;
 
 use glam::DVec3;
