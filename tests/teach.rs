@@ -11,6 +11,7 @@ use marker_mocap::run::teach::{teach, TeachInput, TeachOptions};
 use marker_mocap::run::track::{track, TrackOptions};
 use marker_mocap::scene::{self, Renderer, SceneSpec, SHOULDER_COLOR};
 use marker_mocap::source::{DumpSource, FrameSource};
+use marker_mocap::stereo::StereoCalibration;
 use marker_mocap::teach::{self, Camera, Warning};
 
 /// Centre of the scene's decoy patch on the wall (`scene::raster::DECOY`, world metres).
@@ -21,6 +22,8 @@ struct Rec {
     _dir: common::TestDir,
     config_path: std::path::PathBuf,
     config: Config,
+    /// The calibration file the recording's config names.
+    cal: StereoCalibration,
     renderer: Renderer,
     left: Vec<u8>,
     right: Vec<u8>,
@@ -38,6 +41,7 @@ fn record(tag: &str, spec: &SceneSpec) -> Rec {
         s.next_frame().unwrap().unwrap().frame.bytes().to_vec()
     };
     Rec {
+        cal: StereoCalibration::load(&config.calibration_file).unwrap(),
         left: read(&config.left),
         right: read(&config.right),
         renderer: Renderer::new(spec),
@@ -48,6 +52,10 @@ fn record(tag: &str, spec: &SceneSpec) -> Rec {
 }
 
 impl Rec {
+    fn rig(&self) -> teach::Rig<'_> {
+        teach::Rig::new(&self.cal, self.config.stereo.max_reprojection_px)
+    }
+
     fn frames(&self) -> (YuyvFrame<&[u8]>, YuyvFrame<&[u8]>) {
         let (w, h) = (self.config.left.width, self.config.left.height);
         (
@@ -86,10 +94,10 @@ fn max_channel_diff(a: [u8; 3], b: [u8; 3]) -> i32 {
 }
 
 /// Checks the proposal against the truth: the six arm markers, at their true positions in
-/// both views, with the configured colours.
-fn assert_teaches_the_arm(rec: &Rec) {
+/// both views, with the configured colours (each channel within `max_diff`).
+fn assert_teaches_the_arm(rec: &Rec, max_diff: i32) {
     let (l, r) = rec.frames();
-    let p = teach::propose(&l, Some(&r), &rec.config.tracker);
+    let p = teach::propose(&l, Some(&r), Some(&rec.rig()), &rec.config.tracker);
     assert!(p.tpose, "{:?}", p.warnings);
     let truth = rec.renderer.truth(0);
     let names: Vec<&str> = p.markers.iter().map(|m| m.name.as_str()).collect();
@@ -113,7 +121,7 @@ fn assert_teaches_the_arm(rec: &Rec) {
             "{}: taught {:02x?}, configured {:02x?} ({d} apart)",
             m.name, m.rgb, configured
         );
-        assert!(d <= 8, "{}: {:?} vs {:?}", m.name, m.rgb, configured);
+        assert!(d <= max_diff, "{}: {:?} vs {:?}", m.name, m.rgb, configured);
     }
 }
 
@@ -123,7 +131,7 @@ fn teach_proposes_the_six_arm_markers_and_the_toml_parses() {
         "teach-tpose",
         &scene::preset("tpose").unwrap().with_frames(1),
     );
-    assert_teaches_the_arm(&rec);
+    assert_teaches_the_arm(&rec, 8);
 
     let (out, log) = rec.teach(None);
     println!("{out}{log}");
@@ -137,14 +145,14 @@ fn teach_proposes_the_six_arm_markers_and_the_toml_parses() {
     assert!(!log.contains("warning"), "{log}");
     // The taught colours track as well as the configured ones: no check fires.
     let (l, r) = rec.frames();
-    assert_eq!(teach::check(&parsed, &l, &r), vec![]);
+    assert_eq!(teach::check(&parsed, &rec.cal, &l, &r), vec![]);
 }
 
 #[test]
 fn teach_on_a_noisy_blurred_tpose_frame() {
     // The `arms` recording's frame 0 (T-pose held) with sensor noise and motion blur.
     let rec = record("teach-arms", &scene::preset("arms").unwrap().with_frames(1));
-    assert_teaches_the_arm(&rec);
+    assert_teaches_the_arm(&rec, 8);
 }
 
 #[test]
@@ -157,10 +165,10 @@ fn the_background_check_names_the_decoy() {
             .with_frames(1),
     );
     // Teaching still finds the six arm markers (the decoy is off the arms' line).
-    assert_teaches_the_arm(&rec);
+    assert_teaches_the_arm(&rec, 8);
 
     let (l, r) = rec.frames();
-    let warnings = teach::check(&rec.config, &l, &r);
+    let warnings = teach::check(&rec.config, &rec.cal, &l, &r);
     for w in &warnings {
         println!("{w}");
     }
@@ -177,7 +185,7 @@ fn the_background_check_names_the_decoy() {
             u,
             v,
             area,
-            taken_at_start,
+            larger_than_markers,
             ..
         } = found[0]
         else {
@@ -188,8 +196,8 @@ fn the_background_check_names_the_decoy() {
             (u - want.x).abs() < 4.0 && (v - want.y).abs() < 4.0,
             "{cam}: at ({u}, {v}), decoy at {want:?}"
         );
-        // The patch is bigger than a shoulder marker (~160 px), so initialisation takes it.
-        assert!(*area > 300 && *taken_at_start, "{:?}", found[0]);
+        // The patch is bigger than a shoulder marker (~160 px).
+        assert!(*area > 300 && *larger_than_markers, "{:?}", found[0]);
     }
     let text = warnings[0].to_string();
     assert!(
@@ -227,7 +235,7 @@ fn nearly_identical_group_colours_are_too_close() {
     );
     let (l, r) = rec.frames();
     let views = [(Camera::Left, &l), (Camera::Right, &r)];
-    assert!(teach::check_markers(&rec.config.markers, &views).is_empty());
+    assert!(teach::check_markers(&rec.config.markers, &views, Some(&rec.rig())).is_empty());
     let mut markers = rec.config.markers.clone();
     // The elbows get a blue a few units off the hands' blue.
     let hand = markers.iter().find(|m| m.name == "l_hand").unwrap().color;
@@ -235,7 +243,7 @@ fn nearly_identical_group_colours_are_too_close() {
     for m in markers.iter_mut().filter(|m| m.name.ends_with("elbow")) {
         m.color = near;
     }
-    let w = teach::check_markers(&markers, &views);
+    let w = teach::check_markers(&markers, &views, Some(&rec.rig()));
     let close: Vec<&Warning> = w
         .iter()
         .filter(|w| matches!(w, Warning::TooClose { .. }))
@@ -306,6 +314,46 @@ fn teach_command_line_on_a_config_with_placeholder_markers_and_none() {
         let parsed = Config::parse(&rec.config_path, &(rec.header() + &toml)).unwrap();
         assert_eq!(parsed.markers.len(), 6, "{toml}");
     }
+    // The calibration is read: a config naming a file that is not there fails, naming it.
+    let uncalibrated = dir.join("uncalibrated.toml");
+    let header = rec.header().replace("calibration.toml", "missing.toml");
+    assert!(header.contains("missing.toml"), "{header}");
+    std::fs::write(&uncalibrated, header).unwrap();
+    let out = common::bin()
+        .args(["teach", "--config"])
+        .arg(&uncalibrated)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(log.contains("missing.toml: cannot read"), "{log}");
+    // Two dumps: named by the T-pose with the calibration, numbered without it.
+    let (w, h) = (rec.config.left.width, rec.config.left.height);
+    for calibration in [Some(&rec.config.calibration_file), None] {
+        let mut cmd = common::bin();
+        cmd.args(["teach", "--source"])
+            .arg(dir.join("left.yuv"))
+            .arg("--source")
+            .arg(dir.join("right.yuv"))
+            .args(["--width", &w.to_string(), "--height", &h.to_string()]);
+        if let Some(c) = calibration {
+            cmd.arg("--calibration").arg(c);
+        }
+        let out = cmd.output().unwrap();
+        let (toml, log) = (
+            String::from_utf8(out.stdout).unwrap(),
+            String::from_utf8(out.stderr).unwrap(),
+        );
+        assert!(out.status.success(), "{log}");
+        let parsed = Config::parse(&rec.config_path, &(rec.header() + &toml)).unwrap();
+        let names: Vec<&str> = parsed.markers.iter().map(|m| m.name.as_str()).collect();
+        if calibration.is_some() {
+            assert_eq!(names, marker_mocap::pose::ARM_MARKERS, "{toml}{log}");
+        } else {
+            assert!(names.iter().all(|n| n.starts_with("marker")), "{toml}");
+            assert!(log.contains("no T-pose search: it needs both views and the calibration"));
+        }
+    }
     let out = common::bin()
         .args(["teach", "--config"])
         .arg(&bare)
@@ -327,14 +375,25 @@ fn teach_time() {
     let n = 5;
     let t0 = std::time::Instant::now();
     for _ in 0..n {
-        let p = teach::propose(&l, Some(&r), &rec.config.tracker);
+        let p = teach::propose(&l, Some(&r), Some(&rec.rig()), &rec.config.tracker);
         assert_eq!(p.markers.len(), 6);
     }
     let ms = t0.elapsed().as_secs_f64() * 1000.0 / n as f64;
     let t1 = std::time::Instant::now();
     for _ in 0..n {
-        let _ = teach::check(&rec.config, &l, &r);
+        let _ = teach::check(&rec.config, &rec.cal, &l, &r);
     }
     let check_ms = t1.elapsed().as_secs_f64() * 1000.0 / n as f64;
     println!("teach: {ms:.1} ms per 640x480 stereo frame (both views); check: {check_ms:.1} ms");
+}
+
+#[test]
+fn teach_in_a_furnished_room_with_marker_coloured_distractors() {
+    // The `room` recording's frame 0: side light with highlights, webcam colour drift,
+    // a pink poster, a blue ball and cushion, a yellow-green ball, sway and yaw. The
+    // T-pose is found in 3D among the distractors of the markers' colours.
+    let rec = record("teach-room", &scene::preset("room").unwrap().with_frames(1));
+    // Side light and the webcams' gains make the balls a few units darker than their
+    // configured colour (measured: up to 10 per channel).
+    assert_teaches_the_arm(&rec, 16);
 }

@@ -152,6 +152,10 @@ pub enum Command {
         /// Frame height of --source dumps.
         #[arg(long)]
         height: Option<u32>,
+        /// The rig's calibration file for --source dumps: with it and two dumps the
+        /// markers are named by the T-pose.
+        #[arg(long, conflicts_with = "config", requires = "source")]
+        calibration: Option<PathBuf>,
         /// Frame to teach from (0 = the first).
         #[arg(long, default_value_t = 0)]
         frame: u64,
@@ -311,6 +315,7 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             source,
             width,
             height,
+            calibration,
             frame,
             at,
             camera,
@@ -321,6 +326,7 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                     files: source,
                     width: width.unwrap_or(0),
                     height: height.unwrap_or(0),
+                    calibration,
                 },
             };
             let opts = TeachOptions {

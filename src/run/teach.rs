@@ -6,9 +6,10 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use crate::config::{hex_color, Config, SourceSpec};
+use crate::config::{hex_color, Config, SourceSpec, StereoParams};
 use crate::frame::YuyvFrame;
 use crate::source::{DumpSource, FrameSource, Lockstep, StereoSource};
+use crate::stereo::StereoCalibration;
 use crate::teach::{self, Camera};
 use crate::track::params::MarkerParams;
 
@@ -19,11 +20,14 @@ use super::Error;
 pub enum TeachInput {
     /// The cameras of a config (which may have no `[[marker]]` tables yet).
     Config(PathBuf),
-    /// One or two raw yuyv422 dumps (left, then right) of this size.
+    /// One or two raw yuyv422 dumps (left, then right) of this size, and the rig's
+    /// calibration file if there is one (the markers are named by the T-pose only with
+    /// two dumps and a calibration).
     Dumps {
         files: Vec<PathBuf>,
         width: u32,
         height: u32,
+        calibration: Option<PathBuf>,
     },
 }
 
@@ -72,35 +76,55 @@ pub fn teach(
     out: &mut dyn Write,
     log: &mut dyn Write,
 ) -> Result<usize, Error> {
-    let (params, names, mut source): (MarkerParams, [String; 2], Box<dyn StereoSource>) =
-        match &opts.input {
-            TeachInput::Config(path) => {
-                let config = Config::load_for_teach(path)?;
-                let source = super::track::open_stereo(&config)?;
-                let names = [&config.left, &config.right].map(|c| match &c.source {
-                    SourceSpec::Dump(p) | SourceSpec::Device(p) => p.display().to_string(),
-                });
-                (config.tracker, names, source)
-            }
-            TeachInput::Dumps {
-                files,
-                width,
-                height,
-            } => {
-                let left = files
-                    .first()
-                    .ok_or_else(|| Error::Setup("teach: give --config or --source".into()))?;
-                // One dump: it stands for both views (the second is not looked at).
-                let right = files.get(1).unwrap_or(left);
-                let (l, r) = (dump(left, *width, *height)?, dump(right, *width, *height)?);
-                let names = [l.name(), r.name()];
-                (
-                    MarkerParams::default(),
-                    names,
-                    Box::new(Lockstep { left: l, right: r }),
-                )
-            }
-        };
+    type Input = (
+        MarkerParams,
+        Option<(StereoCalibration, f64)>,
+        [String; 2],
+        Box<dyn StereoSource>,
+    );
+    let (params, calibration, names, mut source): Input = match &opts.input {
+        TeachInput::Config(path) => {
+            let config = Config::load_for_teach(path)?;
+            let calibration = StereoCalibration::load(&config.calibration_file)?;
+            let source = super::track::open_stereo(&config)?;
+            let names = [&config.left, &config.right].map(|c| match &c.source {
+                SourceSpec::Dump(p) | SourceSpec::Device(p) => p.display().to_string(),
+            });
+            (
+                config.tracker,
+                Some((calibration, config.stereo.max_reprojection_px)),
+                names,
+                source,
+            )
+        }
+        TeachInput::Dumps {
+            files,
+            width,
+            height,
+            calibration,
+        } => {
+            let left = files
+                .first()
+                .ok_or_else(|| Error::Setup("teach: give --config or --source".into()))?;
+            // One dump: it stands for both views (the second is not looked at).
+            let right = files.get(1).unwrap_or(left);
+            let (l, r) = (dump(left, *width, *height)?, dump(right, *width, *height)?);
+            let names = [l.name(), r.name()];
+            let calibration = match calibration {
+                Some(p) => Some((
+                    StereoCalibration::load(p)?,
+                    StereoParams::default().max_reprojection_px,
+                )),
+                None => None,
+            };
+            (
+                MarkerParams::default(),
+                calibration,
+                names,
+                Box::new(Lockstep { left: l, right: r }),
+            )
+        }
+    };
     let stereo = !matches!(&opts.input, TeachInput::Dumps { files, .. } if files.len() < 2);
     for w in source.warnings() {
         let _ = writeln!(log, "warning: {w}");
@@ -147,7 +171,10 @@ pub fn teach(
         return Ok(0);
     }
 
-    let proposal = teach::propose(left, stereo.then_some(right), &params);
+    let rig = calibration
+        .as_ref()
+        .map(|(cal, max_reprojection_px)| teach::Rig::new(cal, *max_reprojection_px));
+    let proposal = teach::propose(left, stereo.then_some(right), rig.as_ref(), &params);
     if proposal.markers.is_empty() {
         return Err(Error::Setup(format!(
             "teach: no saturated colour blobs in frame {} of {}",
@@ -163,6 +190,7 @@ pub fn teach(
     warnings.extend(teach::check_markers(
         &proposal.marker_configs(&params),
         &views,
+        rig.as_ref(),
     ));
     let groups = {
         let mut c: Vec<[u8; 3]> = proposal.markers.iter().map(|m| m.rgb).collect();

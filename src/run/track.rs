@@ -472,7 +472,7 @@ impl Run {
         let mut warnings = warnings;
         if let Some((l, r)) = source.first() {
             warnings.extend(
-                crate::teach::check(&config, &l, &r)
+                crate::teach::check(&config, &calibration, &l, &r)
                     .iter()
                     .map(|w| w.to_string()),
             );

@@ -14,20 +14,25 @@
 //! 3. **Colour groups.** Blobs, largest first, join the first group whose colour is nearer
 //!    than `region_sigmas·σ` in the markers' own distance ([`ColorModel`]): the tracker
 //!    could not tell such colours apart anyway (see [`check`]), so they are one group.
-//! 4. **Layout.** If three groups each have a pair of blobs that lie on one horizontal
-//!    line, symmetric about one centre and nested (the T-pose), the pairs are named by the
-//!    arm model: the outermost pair are the hands, the middle the elbows, the innermost the
-//!    shoulders; in each pair the blob on the image's right is the person's left (`l_*`),
-//!    since the person faces the cameras. Otherwise the marker-like blobs (compact, under 2
-//!    % of the frame) are named `marker1..` by group.
-//! 5. **Both cameras.** Each view is taught on its own; a group's colour is the median over
-//!    its blobs' pixels in both views, and a warning says when the views' colours for the
-//!    same markers are `σ` or more apart (white balance or exposure differs).
+//! 4. **Layout, in 3D.** With both views and the calibration ([`Rig`]), the T-pose is
+//!    found as `track` finds it at its start ([`layout`], [`crate::body::tpose`]): each
+//!    left-view group is matched with the right-view groups of a near colour (within
+//!    [`MATCH_REACH`] times `region_sigmas`·σ), each match's compact blobs are paired
+//!    across the views into 3D candidates (one ball: reprojection, depth, size), and every
+//!    assignment of three matches to shoulders, elbows and hands goes through the T-pose
+//!    search (human segment lengths, both arms alike, one level line, the person's left
+//!    toward the image's right, since they face the cameras). The cheapest T-pose names
+//!    the markers. Otherwise (no T-pose, one view, no calibration) the marker-like blobs
+//!    (compact, under 2 % of the frame) of the left view are named `marker1..` by group.
+//! 5. **Both cameras.** A group's colour is the median over its blobs' pixels in both
+//!    views, and a warning says when the views' colours for the same markers are `σ` or
+//!    more apart (white balance or exposure differs).
 //!
-//! Cost: one HSV conversion per pixel and a flood fill: 28 ms for a 640x480 stereo frame
-//! (both views) on the shared 2-core x86 build box at opt-level 2, measured by
-//! `tests/teach.rs`'s `teach_time`; [`check`] takes about 50 ms, most of it building the
-//! region table. Teaching allocates freely: it runs once, not per frame.
+//! Cost: one HSV conversion per pixel and a flood fill, then the T-pose search: 13-19 ms
+//! for a 640x480 stereo frame (both views) on the shared 2-core x86 build box at opt-level
+//! 2 with other builds running (load average 6.5), measured by `tests/teach.rs`'s
+//! `teach_time`; [`check`] takes 4-5 ms, most of it building the region table. Teaching
+//! allocates freely: it runs once, not per frame.
 //!
 //! ## Checks ([`check`])
 //! - **Colours too close.** For two groups `a`, `b` of different colours, `d` is the
@@ -40,25 +45,28 @@
 //!   marker are not counted lost and can stay there.
 //! - **Background.** Each view is scanned as the tracker scans it (the region table of the
 //!   config's groups, `min_region_px`); the regions that are not the markers are named
-//!   with their bounding box centre, size and area. The markers are found by the T-pose
-//!   layout when the config is the arm model; otherwise they are the largest regions,
-//!   which is what the T-pose initialisation takes. A background region larger than a
-//!   marker is said to be taken by the initialisation.
+//!   with their bounding box centre, size and area. The markers' own regions are found by
+//!   the T-pose search in both views when the config is the arm model; otherwise they are
+//!   the largest regions. A background region larger than the smallest of a group's own
+//!   regions is flagged as one the initialisation may take.
 //! - **Missing.** A view with fewer regions of a group's colour than the group has markers.
 
-mod layout;
+pub mod layout;
 
 use std::fmt;
 
+use crate::assoc::AssocParams;
+use crate::body::pairing;
 use crate::color::{features, hue_diff, rgb_to_ycbcr, ycbcr_to_rgb, ColorModel, RegionTable};
 use crate::config::{hex_color, Config, MarkerConfig};
 use crate::frame::YuyvFrame;
 use crate::pose::ARM_MARKERS;
+use crate::stereo::StereoCalibration;
 use crate::track::params::MarkerParams;
 use crate::track::region::{Blobs, RegionScanner};
 use crate::track::SCAN_STEP;
 
-pub use layout::{find_tpose, Spot, TPose};
+pub use layout::{find_tpose, tpose_with_roles, Match, Pair, Spot, StereoTPose, TPose};
 
 /// Least HSV saturation of a marker pixel (0..=255).
 pub const SAT_MIN: u8 = 128;
@@ -116,8 +124,8 @@ pub enum Warning {
         width: u32,
         height: u32,
         area: u32,
-        /// Larger than a marker of its colour: the T-pose initialisation takes it.
-        taken_at_start: bool,
+        /// Larger than the smallest of the markers' own regions of its colour.
+        larger_than_markers: bool,
     },
     /// More background regions than are named.
     MoreBackground {
@@ -141,8 +149,12 @@ pub enum Warning {
         distance: f64,
         sigma: f64,
     },
-    /// Teaching did not see a T-pose of three colour groups of two in a view.
-    NoTPose { camera: Camera, groups: usize },
+    /// Teaching found no T-pose in 3D: no three colour groups of two that pair across
+    /// the views into a level, symmetric T-pose of human proportions.
+    NoTPose { groups: usize, right_groups: usize },
+    /// The T-pose is found in 3D: without the right view or the calibration the markers
+    /// are numbered.
+    NotStereo { groups: usize },
     /// The two views found different numbers of colour groups (no T-pose in either).
     GroupCounts { left: usize, right: usize },
 }
@@ -174,14 +186,15 @@ impl fmt::Display for Warning {
                 width,
                 height,
                 area,
-                taken_at_start,
+                larger_than_markers,
             } => write!(
                 f,
                 "{camera} view: background region of {markers}'s colour {} at ({u:.0}, \
                  {v:.0}), {width} x {height} px, {area} px{}",
                 hex_color(*rgb),
-                if *taken_at_start {
-                    ": larger than the markers, the T-pose initialisation will take it for one"
+                if *larger_than_markers {
+                    ": larger than the markers, a candidate at the start (the T-pose search must \
+                     rule it out)"
                 } else {
                     ": recovery may jump there"
                 }
@@ -220,10 +233,19 @@ impl fmt::Display for Warning {
                 hex_color(*left),
                 hex_color(*right)
             ),
-            Warning::NoTPose { camera, groups } => write!(
+            Warning::NoTPose {
+                groups,
+                right_groups,
+            } => write!(
                 f,
-                "{camera} view: no T-pose of three colour groups of two ({groups} colour \
-                 group(s) seen); markers are named marker1.."
+                "no T-pose in 3D: no three colour groups of two pair across the views into a \
+                 level, symmetric T-pose of human proportions ({groups} colour group(s) in the \
+                 left view, {right_groups} in the right); markers are named marker1.."
+            ),
+            Warning::NotStereo { groups } => write!(
+                f,
+                "no T-pose search: it needs both views and the calibration ({groups} colour \
+                 group(s) in the left view); markers are named marker1.."
             ),
             Warning::GroupCounts { left, right } => write!(
                 f,
@@ -252,11 +274,13 @@ pub struct ColorBlob {
 }
 
 impl ColorBlob {
-    fn spot(&self) -> Spot {
+    /// The blob as the T-pose layout sees it, in a `w` x `h` frame.
+    fn spot(&self, w: u32, h: u32) -> Spot {
         Spot {
             u: self.u,
             v: self.v,
             area: self.area as f64,
+            compact: self.marker_like(w, h),
         }
     }
 
@@ -491,26 +515,90 @@ impl Proposal {
     }
 }
 
+/// What teaching and the checks need of the rig to find the T-pose in 3D.
+#[derive(Clone, Copy, Debug)]
+pub struct Rig<'a> {
+    pub calibration: &'a StereoCalibration,
+    /// The stereo stage's `max_reprojection_px` (a pair of blobs gets
+    /// [`pairing::limit_px`] of it).
+    pub max_reprojection_px: f64,
+    /// The marker balls' radius, metres.
+    pub ball_radius_m: f64,
+}
+
+impl<'a> Rig<'a> {
+    /// A rig with the default marker balls (4.5 cm).
+    pub fn new(calibration: &'a StereoCalibration, max_reprojection_px: f64) -> Rig<'a> {
+        Rig {
+            calibration,
+            max_reprojection_px,
+            ball_radius_m: AssocParams::default().ball_radius_m,
+        }
+    }
+
+    fn limit_px(&self) -> f64 {
+        pairing::limit_px(self.max_reprojection_px)
+    }
+}
+
+/// A colour group of the left view is tried with the right view's groups within this many
+/// times `region_sigmas`·σ of its colour: two webcams rarely render a colour alike.
+pub const MATCH_REACH: f64 = 2.0;
+
 /// One view taught on its own.
 struct ViewTeach {
     blobs: Vec<ColorBlob>,
     groups: Vec<Vec<usize>>,
-    tpose: Option<TPose>,
+    /// Each group's blobs as the layout sees them.
+    spots: Vec<Vec<Spot>>,
 }
 
 fn teach_view<T: AsRef<[u8]>>(frame: &YuyvFrame<T>, p: &MarkerParams) -> ViewTeach {
     let blobs = find_blobs(frame);
     let groups = group_blobs(&blobs, p);
-    let spots: Vec<Vec<Spot>> = groups
+    let (w, h) = (frame.width(), frame.height());
+    let spots = groups
         .iter()
-        .map(|g| g.iter().map(|&i| blobs[i].spot()).collect())
+        .map(|g| g.iter().map(|&i| blobs[i].spot(w, h)).collect())
         .collect();
-    let tpose = find_tpose(&spots);
     ViewTeach {
         blobs,
         groups,
-        tpose,
+        spots,
     }
+}
+
+/// The T-pose in both views (layout module docs), trying every left-view group with the
+/// right-view groups of a near colour.
+fn stereo_tpose(
+    lv: &ViewTeach,
+    rv: &ViewTeach,
+    rig: &Rig,
+    p: &MarkerParams,
+) -> Option<StereoTPose> {
+    let limit = p.region_sigmas * p.sigma as f64;
+    let mut matches = Vec::new();
+    for (a, ga) in lv.groups.iter().enumerate() {
+        let model = p.color_model(lv.blobs[ga[0]].rgb);
+        for (b, gb) in rv.groups.iter().enumerate() {
+            let d = distance(&model, rv.blobs[gb[0]].rgb) / limit;
+            if d < MATCH_REACH {
+                matches.push(Match {
+                    left: a,
+                    right: b,
+                    cost: d * d,
+                });
+            }
+        }
+    }
+    find_tpose(
+        rig.calibration,
+        &lv.spots,
+        &rv.spots,
+        &matches,
+        rig.limit_px(),
+        rig.ball_radius_m,
+    )
 }
 
 /// Arm roles of a T-pose's pairs, inner to outer: (left-side name, right-side name).
@@ -520,11 +608,14 @@ const ROLES: [(&str, &str); 3] = [
     ("l_hand", "r_hand"),
 ];
 
-/// Teaches marker colours from one stereo frame (or one view); `p` gives the distance's
-/// weights, σ and `region_sigmas` (the config's tracker parameters, or the defaults).
+/// Teaches marker colours from one stereo frame (or one view); `rig` finds the T-pose in
+/// 3D (without it, or without the right view, the markers are numbered); `p` gives the
+/// distance's weights, σ and `region_sigmas` (the config's tracker parameters, or the
+/// defaults).
 pub fn propose<T: AsRef<[u8]>>(
     left: &YuyvFrame<T>,
     right: Option<&YuyvFrame<T>>,
+    rig: Option<&Rig>,
     p: &MarkerParams,
 ) -> Proposal {
     let lv = teach_view(left, p);
@@ -533,18 +624,28 @@ pub fn propose<T: AsRef<[u8]>>(
     let views: Vec<(Camera, &ViewTeach)> = std::iter::once((Camera::Left, &lv))
         .chain(rv.as_ref().map(|v| (Camera::Right, v)))
         .collect();
-    for (cam, v) in &views {
-        if v.tpose.is_none() {
-            out.warnings.push(Warning::NoTPose {
-                camera: *cam,
-                groups: v.groups.len(),
-            });
+    let tpose = match (&rv, rig) {
+        (Some(rv), Some(rig)) => {
+            let t = stereo_tpose(&lv, rv, rig, p);
+            if t.is_none() {
+                out.warnings.push(Warning::NoTPose {
+                    groups: lv.groups.len(),
+                    right_groups: rv.groups.len(),
+                });
+            }
+            t
         }
-    }
-    let with_tpose: Vec<(Camera, &ViewTeach, &TPose)> = views
-        .iter()
-        .filter_map(|(c, v)| v.tpose.as_ref().map(|t| (*c, *v, t)))
-        .collect();
+        _ => {
+            out.warnings.push(Warning::NotStereo {
+                groups: lv.groups.len(),
+            });
+            None
+        }
+    };
+    let with_tpose: Vec<(Camera, &ViewTeach, &TPose)> = match (&tpose, &rv) {
+        (Some(t), Some(rv)) => vec![(Camera::Left, &lv, &t.left), (Camera::Right, rv, &t.right)],
+        _ => Vec::new(),
+    };
 
     // Blobs used as markers, per view, to report the others.
     let mut used: Vec<(Camera, Vec<usize>)> = Vec::new();
@@ -723,19 +824,23 @@ fn group_names(markers: &[MarkerConfig], members: &[usize]) -> String {
 /// separate, background regions of a marker's colour, markers not seen (module docs).
 pub fn check<T: AsRef<[u8]>>(
     config: &Config,
+    calibration: &StereoCalibration,
     left: &YuyvFrame<T>,
     right: &YuyvFrame<T>,
 ) -> Vec<Warning> {
     check_markers(
         &config.markers,
         &[(Camera::Left, left), (Camera::Right, right)],
+        Some(&Rig::new(calibration, config.stereo.max_reprojection_px)),
     )
 }
 
-/// [`check`] for a list of markers and any views.
+/// [`check`] for a list of markers and any views; the arm markers' own regions are found
+/// by the T-pose search when `rig` is given with both views (`[left, right]`).
 pub fn check_markers<T: AsRef<[u8]>>(
     markers: &[MarkerConfig],
     views: &[(Camera, &YuyvFrame<T>)],
+    rig: Option<&Rig>,
 ) -> Vec<Warning> {
     let mut out = Vec::new();
     let groups = config_groups(markers);
@@ -793,35 +898,64 @@ pub fn check_markers<T: AsRef<[u8]>>(
     } else {
         (1u16 << scanned) - 1
     };
-    for (cam, frame) in views {
-        let mut scanner = RegionScanner::new(frame.width(), frame.height(), SCAN_STEP);
-        let mut blobs: Vec<Blobs> = (0..scanned).map(|_| Blobs::new()).collect();
-        scanner.scan(frame, &table, wanted, &min_area, &mut blobs);
-        // The markers' own regions: by the T-pose layout for the arm model's three pairs,
-        // else the largest (what initialisation takes).
-        let mut own: Vec<Vec<usize>> = (0..scanned)
-            .map(|g| (0..groups[g].0.len().min(blobs[g].len())).collect())
-            .collect();
-        if let Some(arm) = arm_layout(markers, &groups[..scanned]) {
-            let spots: Vec<Vec<Spot>> = arm
+    let scans: Vec<Vec<Blobs>> = views
+        .iter()
+        .map(|(_, frame)| {
+            let mut scanner = RegionScanner::new(frame.width(), frame.height(), SCAN_STEP);
+            let mut blobs: Vec<Blobs> = (0..scanned).map(|_| Blobs::new()).collect();
+            scanner.scan(frame, &table, wanted, &min_area, &mut blobs);
+            blobs
+        })
+        .collect();
+    // The markers' own regions: by the T-pose search in both views for the arm model's
+    // three pairs, else the largest (what a start without the arm model takes).
+    let mut owns: Vec<Vec<Vec<usize>>> = scans
+        .iter()
+        .map(|blobs| {
+            (0..scanned)
+                .map(|g| (0..groups[g].0.len().min(blobs[g].len())).collect())
+                .collect()
+        })
+        .collect();
+    if let (Some(arm), Some(rig), [left, right]) =
+        (arm_layout(markers, &groups[..scanned]), rig, &scans[..])
+    {
+        let spots = |blobs: &[Blobs]| -> Vec<Vec<Spot>> {
+            blobs
                 .iter()
-                .map(|&g| {
-                    blobs[g]
-                        .iter()
+                .map(|g| {
+                    g.iter()
                         .map(|b| Spot {
                             u: b.cx as f64 / 256.0,
                             v: b.cy as f64 / 256.0,
                             area: b.area as f64,
+                            compact: b.is_marker_like(),
                         })
                         .collect()
                 })
-                .collect();
-            if let Some(t) = find_tpose(&spots) {
-                for pr in t.pairs {
-                    own[arm[pr.group]] = vec![pr.left, pr.right];
+                .collect()
+        };
+        let matches = arm.map(|g| Match {
+            left: g,
+            right: g,
+            cost: 0.0,
+        });
+        if let Some(t) = tpose_with_roles(
+            rig.calibration,
+            &spots(left),
+            &spots(right),
+            &matches,
+            rig.limit_px(),
+            rig.ball_radius_m,
+        ) {
+            for (own, tp) in owns.iter_mut().zip([t.left, t.right]) {
+                for pr in tp.pairs {
+                    own[pr.group] = vec![pr.left, pr.right];
                 }
             }
         }
+    }
+    for (((cam, _), blobs), own) in views.iter().zip(&scans).zip(&owns) {
         for g in 0..scanned {
             let (members, rgb) = (&groups[g].0, groups[g].1);
             let names = group_names(markers, members);
@@ -855,7 +989,7 @@ pub fn check_markers<T: AsRef<[u8]>>(
                     width: (b.max_x - b.min_x + 1) as u32,
                     height: (b.max_y - b.min_y + 1) as u32,
                     area: b.area,
-                    taken_at_start: b.area > smallest_own,
+                    larger_than_markers: b.area > smallest_own,
                 });
             }
             if background.len() > MAX_BACKGROUND_NAMED {

@@ -74,14 +74,11 @@ fn without_a_tpose_markers_are_numbered_by_group() {
         "......ggg.......",
     ]);
     let f = YuyvFrame::new_checked(&buf[..], w, h).unwrap();
-    let p = propose(&f, None, &MarkerParams::default());
+    let p = propose(&f, None, None, &MarkerParams::default());
     assert!(!p.tpose);
     let names: Vec<&str> = p.markers.iter().map(|m| m.name.as_str()).collect();
     assert_eq!(names, ["marker1", "marker2", "marker3"]);
     assert_eq!(p.markers[0].rgb, p.markers[1].rgb);
     assert!(p.markers[0].left.unwrap().0 < p.markers[1].left.unwrap().0);
-    assert!(matches!(
-        p.warnings[..],
-        [Warning::NoTPose { groups: 2, .. }]
-    ));
+    assert!(matches!(p.warnings[..], [Warning::NotStereo { groups: 2 }]));
 }
