@@ -18,6 +18,8 @@
 //! - [`track`]: the particle filter per marker per camera, T-pose initialisation, recovery and
 //!   the same-colour restriction.
 //! - [`stereo`]: calibration, undistortion, triangulation.
+//! - [`calibration_file`]: the `calibration.toml` format, read and validated into a
+//!   [`stereo::StereoCalibration`] and written from one.
 //! - [`calib`]: making the calibration: both cameras from a wand waved and then held
 //!   upright (ball detection, two-view geometry, bundle adjustment, the world frame).
 //! - [`pose`]: the arm model, its joint angles and their One Euro smoothing.
@@ -40,6 +42,7 @@
 pub mod assoc;
 pub mod body;
 pub mod calib;
+pub mod calibration_file;
 pub mod color;
 pub mod config;
 pub mod frame;

@@ -16,9 +16,10 @@ use glam::DVec3;
 use marker_mocap::calib::geometry::rotation_angle;
 use marker_mocap::calib::world::WorldFrame;
 use marker_mocap::calib::{self, BallDetector, Calibration, FrameBalls, WandParams};
+use marker_mocap::calibration_file;
 use marker_mocap::frame::{frame_len, YuyvFrame};
+use marker_mocap::scene;
 use marker_mocap::scene::wand::{self, WandPath, WandRenderer, WandRig, WandSpec};
-use marker_mocap::scene::{self, calibration_toml};
 use marker_mocap::stereo::{Camera, StereoCalibration};
 
 /// The default tests' recording: see the module docs.
@@ -216,7 +217,7 @@ fn calibrates_the_rendered_wand_and_tracks_like_the_true_rig() {
         c.fy *= 1.03;
     }
     let bumped = dir.join("bumped.toml");
-    std::fs::write(&bumped, calibration_toml(&off)).unwrap();
+    std::fs::write(&bumped, calibration_file::to_toml(&off)).unwrap();
     let o = run(&[
         "calibrate",
         "--config",
@@ -260,7 +261,7 @@ fn tracking_median(spec: &WandSpec, got: &StereoCalibration, dir: &Path) -> f64 
     };
     std::fs::write(
         pdir.join("recovered.toml"),
-        calibration_toml(&scene_in_hold.calibration(got)),
+        calibration_file::to_toml(&scene_in_hold.calibration(got)),
     )
     .unwrap();
     let track = |calibration: &str, trace: &Path| {

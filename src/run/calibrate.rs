@@ -271,7 +271,7 @@ pub fn calibration_text(config: &CalibrateConfig, r: &Report, cal: &StereoCalibr
          +Z horizontal toward the cameras",
         r.hold.first, r.hold.last
     );
-    s.push_str(&crate::scene::calibration_toml(cal));
+    s.push_str(&crate::calibration_file::to_toml(cal));
     s
 }
 

@@ -20,9 +20,9 @@ pub mod visuals;
 
 use std::path::PathBuf;
 
+use crate::calibration_file::CalibrationError;
 use crate::config::ConfigError;
 use crate::source::SourceError;
-use crate::stereo::calibration::CalibrationError;
 
 /// Anything that stops a command.
 #[derive(Debug)]

@@ -712,38 +712,6 @@ fn hex(c: [u8; 3]) -> String {
     format!("#{:02x}{:02x}{:02x}", c[0], c[1], c[2])
 }
 
-/// `calibration.toml` text for a rig (floats in Rust's shortest round-trip form, so
-/// parsing gives back the same bits).
-pub fn calibration_toml(cal: &StereoCalibration) -> String {
-    let mut s = String::new();
-    for (name, c) in [("left", &cal.left), ("right", &cal.right)] {
-        let v3 = |v: [f64; 3]| format!("[{:?}, {:?}, {:?}]", v[0], v[1], v[2]);
-        let rows = [0, 1, 2].map(|i| v3(c.rotation.row(i).to_array()));
-        let d = c.dist;
-        let _ = write!(
-            s,
-            "[{name}]\nfx = {:?}\nfy = {:?}\ncx = {:?}\ncy = {:?}\n\
-             dist = [{:?}, {:?}, {:?}, {:?}, {:?}]\n\
-             rotation = [{}, {}, {}]  # world -> camera, row-major\n\
-             translation = {}\n",
-            c.fx,
-            c.fy,
-            c.cx,
-            c.cy,
-            d[0],
-            d[1],
-            d[2],
-            d[3],
-            d[4],
-            rows[0],
-            rows[1],
-            rows[2],
-            v3(c.translation.to_array()),
-        );
-    }
-    s
-}
-
 /// `config.toml` text (sources and calibration relative to the config's folder).
 fn config_toml(spec: &SceneSpec, markers: &[(String, [u8; 3])]) -> String {
     let mut s = String::new();
@@ -811,7 +779,7 @@ pub fn write_recording(spec: &SceneSpec, dir: &Path) -> std::io::Result<PathBuf>
     tf.flush()?;
     std::fs::write(
         dir.join("calibration.toml"),
-        calibration_toml(&r.calibration()),
+        crate::calibration_file::to_toml(&r.calibration()),
     )?;
     let config = dir.join("config.toml");
     std::fs::write(&config, config_toml(spec, r.markers()))?;

@@ -642,7 +642,7 @@ pub fn write_recording(spec: &WandSpec, dir: &Path) -> std::io::Result<PathBuf> 
     );
     std::fs::write(
         dir.join("calibration-true.toml"),
-        header + &super::calibration_toml(&spec.true_calibration()),
+        header + &crate::calibration_file::to_toml(&spec.true_calibration()),
     )?;
     let config = dir.join("config.toml");
     std::fs::write(&config, config_toml(spec, r.colors()))?;

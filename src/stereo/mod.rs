@@ -5,21 +5,20 @@
 //! distortion (k1 k2 p1 p2 k3) is applied to `(x, y)`; then `u = fx * x + cx`,
 //! `v = fy * y + cy` (v grows downward).
 //!
-//! - [`StereoCalibration::load`] reads and validates the calibration file once (see
-//!   [`calibration`] for the format); after that every camera is trusted to have positive
-//!   focal lengths, finite numbers and a proper rotation, and the rig a non-zero baseline.
+//! - A [`StereoCalibration`] is checked once where it is made (the app's
+//!   `calibration_file` module reads and validates the file; `calib` computes one from a
+//!   wand); after that every camera is trusted to have positive focal lengths, finite
+//!   numbers and a proper rotation, and the rig a non-zero baseline.
 //! - [`Camera::undistort`] inverts [`Camera::distort`] by fixed-point iteration (at most
 //!   [`UNDISTORT_MAX_ITERATIONS`], a few dozen flops each).
 //! - [`StereoCalibration::triangulate`] turns one marker's two centroids into a 3D point by
 //!   linear least squares and checks it by reprojection (see [`triangulate`]); it fails with a
 //!   small `Copy` [`TriangulationError`] the caller matches on (the marker has no 3D this frame).
 //!
-//! Nothing here allocates after loading; everything is `f64`.
+//! Nothing here allocates; everything is `f64`.
 
-pub mod calibration;
 pub mod triangulate;
 
-pub use calibration::{CalibrationError, FieldProblem};
 pub use triangulate::{Triangulated, TriangulationError, Uncertainty};
 
 use glam::{DMat3, DVec2, DVec3};

@@ -1,4 +1,9 @@
-//! The stereo calibration file: both cameras' intrinsics, distortion and pose.
+//! The stereo calibration file (`calibration.toml`): both cameras' intrinsics, distortion
+//! and pose, read into a [`StereoCalibration`] ([`StereoCalibration::load`],
+//! [`StereoCalibration::parse`]) and written from one ([`to_toml`]).
+//!
+//! The file is the app's business: the core ([`crate::stereo`]) gets a checked
+//! [`StereoCalibration`] and knows nothing of TOML.
 //!
 //! ```toml
 //! [left]
@@ -23,7 +28,7 @@
 //! Checks, each failing with one line `FILE: section.field: what is wrong`:
 //! - unknown keys and sections, and values of the wrong type (the line and the key are
 //!   named: `line 2: left.fx: invalid type: string "abc", expected f64`);
-//! - a file over [`crate::config::MAX_FILE_BYTES`] (1 MiB) is not read past the limit;
+//! - a file over [`MAX_FILE_BYTES`] (1 MiB) is not read past the limit;
 //! - `fx`, `fy` finite and positive; `cx`, `cy`, `dist`, `translation` finite;
 //! - `rotation` is three rows of three finite numbers forming a proper rotation: `R Rᵀ = I`
 //!   within [`ROTATION_TOLERANCE`] per element and `det R = +1` within the same tolerance (a
@@ -34,13 +39,14 @@
 //!   cannot triangulate).
 
 use std::fmt;
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use glam::{DMat3, DVec3};
 use serde::Deserialize;
 
-use super::{Camera, StereoCalibration};
 use crate::config::{from_toml, read_text, MAX_FILE_BYTES};
+use crate::stereo::{Camera, StereoCalibration};
 
 /// Largest deviation of `R Rᵀ` from the identity (per element) and of `det R` from 1
 /// accepted for `rotation`.
@@ -183,7 +189,7 @@ struct RawCamera {
 }
 
 impl StereoCalibration {
-    /// Reads and validates a calibration file (format in [`crate::stereo::calibration`]).
+    /// Reads and validates a calibration file (format in [`crate::calibration_file`]).
     pub fn load(path: &Path) -> Result<StereoCalibration, CalibrationError> {
         let text = read_text(path, MAX_FILE_BYTES, "calibration file").map_err(|error| {
             CalibrationError::Read {
@@ -331,6 +337,39 @@ fn proper_rotation(r: DMat3) -> Result<DMat3, FieldProblem> {
     Ok(q)
 }
 
+/// `calibration.toml` text for a rig (floats in Rust's shortest round-trip form, so every
+/// number reads back with the same bits; reading re-orthonormalises the rotation, which
+/// moves one that is not made of round numbers by an ulp or so).
+pub fn to_toml(cal: &StereoCalibration) -> String {
+    let mut s = String::new();
+    for (name, c) in [("left", &cal.left), ("right", &cal.right)] {
+        let v3 = |v: [f64; 3]| format!("[{:?}, {:?}, {:?}]", v[0], v[1], v[2]);
+        let rows = [0, 1, 2].map(|i| v3(c.rotation.row(i).to_array()));
+        let d = c.dist;
+        let _ = write!(
+            s,
+            "[{name}]\nfx = {:?}\nfy = {:?}\ncx = {:?}\ncy = {:?}\n\
+             dist = [{:?}, {:?}, {:?}, {:?}, {:?}]\n\
+             rotation = [{}, {}, {}]  # world -> camera, row-major\n\
+             translation = {}\n",
+            c.fx,
+            c.fy,
+            c.cx,
+            c.cy,
+            d[0],
+            d[1],
+            d[2],
+            d[3],
+            d[4],
+            rows[0],
+            rows[1],
+            rows[2],
+            v3(c.translation.to_array()),
+        );
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -385,6 +424,23 @@ translation = [-0.3, 0.0, 0.0]
             .right
             .centre()
             .abs_diff_eq(DVec3::new(0.0, -0.3, 0.0), 1e-15));
+    }
+
+    #[test]
+    fn written_files_read_back() {
+        let c = parse(GOOD).unwrap();
+        let text = to_toml(&c);
+        assert_eq!(parse(&text).unwrap(), c, "{text}");
+        // Every number reads back as written; the rotation is re-orthonormalised when
+        // read, which moves a rotation that is not made of round numbers by an ulp or so.
+        let mut odd = c;
+        odd.right.rotation = DMat3::from_rotation_y(0.3) * DMat3::from_rotation_x(-0.1);
+        odd.right.translation = DVec3::new(-0.3, 0.01, 1.0 / 3.0);
+        odd.left.fx = 612.345_678_901_234_5;
+        let back = parse(&to_toml(&odd)).unwrap();
+        assert_eq!(back.left, odd.left);
+        assert_eq!(back.right.translation, odd.right.translation);
+        assert!(back.right.rotation.abs_diff_eq(odd.right.rotation, 1e-15));
     }
 
     #[test]
