@@ -233,7 +233,7 @@ struct RawConfig {
     #[serde(default)]
     marker: Vec<RawMarker>,
     #[serde(default)]
-    smoothing: SmoothingParams,
+    smoothing: RawSmoothing,
     #[serde(default)]
     output: Vec<OutputConfig>,
     #[serde(default)]
@@ -264,6 +264,30 @@ struct RawCamera {
 #[serde(deny_unknown_fields)]
 struct RawCalibration {
     file: String,
+}
+
+/// `[smoothing]` as written: each key optional, over [`SmoothingParams::default`] (the
+/// filter's parameters live with the filter, which knows nothing of files).
+#[derive(Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSmoothing {
+    enabled: Option<bool>,
+    min_cutoff: Option<f64>,
+    beta: Option<f64>,
+    d_cutoff: Option<f64>,
+}
+
+impl RawSmoothing {
+    fn params(&self) -> SmoothingParams {
+        let d = SmoothingParams::default();
+        // Every field named, so a new filter parameter does not compile until it is here.
+        SmoothingParams {
+            enabled: self.enabled.unwrap_or(d.enabled),
+            min_cutoff: self.min_cutoff.unwrap_or(d.min_cutoff),
+            beta: self.beta.unwrap_or(d.beta),
+            d_cutoff: self.d_cutoff.unwrap_or(d.d_cutoff),
+        }
+    }
 }
 
 #[derive(Deserialize)]
@@ -484,7 +508,8 @@ impl Config {
             )));
         }
 
-        raw.smoothing
+        let smoothing = raw.smoothing.params();
+        smoothing
             .validate()
             .map_err(|m| err(format!("smoothing.{m}")))?;
         Outputs::check(&raw.output, &raw.servo).map_err(err)?;
@@ -497,7 +522,7 @@ impl Config {
             markers,
             tracker: base_params,
             stereo: s,
-            smoothing: raw.smoothing,
+            smoothing,
             outputs: raw.output,
             servos: raw.servo,
         })
@@ -1446,6 +1471,34 @@ particles = 50
             .unwrap_err()
             .to_string();
         assert!(e.contains("smoothing.min_cutoff"), "{e}");
+    }
+
+    #[test]
+    fn smoothing_keys_override_the_filter_defaults() {
+        let d = SmoothingParams::default();
+        assert_eq!(parse(GOOD).unwrap().smoothing, d);
+        let c = parse(&format!("{GOOD}[smoothing]\nenabled = false\nbeta = 0.2\n")).unwrap();
+        assert_eq!(
+            c.smoothing,
+            SmoothingParams {
+                enabled: false,
+                beta: 0.2,
+                ..d
+            }
+        );
+        let c = parse(&format!(
+            "{GOOD}[smoothing]\nmin_cutoff = 2.0\nd_cutoff = 3.0\n"
+        ))
+        .unwrap();
+        assert_eq!((c.smoothing.min_cutoff, c.smoothing.d_cutoff), (2.0, 3.0));
+        let e = parse(&format!("{GOOD}[smoothing]\nbetta = 1\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("config.toml") && e.contains("betta"), "{e}");
+        let e = parse(&format!("{GOOD}[smoothing]\nbeta = \"x\"\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("smoothing.beta: invalid type"), "{e}");
     }
 
     const WAND: &str = r##"

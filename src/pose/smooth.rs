@@ -21,19 +21,16 @@
 //! value (no stale state). A frame whose time does not advance also restarts every channel.
 //! Fixed-size state, no allocation.
 
-use serde::Deserialize;
-
 use super::{JointAngles, JOINT_COUNT, WRAPS};
 
-/// `[smoothing]` in the config.
+/// The filter's parameters (the config's `[smoothing]` table sets them).
 ///
 /// The defaults were tuned on rendered scenes (`cargo test --test smoothing -- --ignored
 /// --nocapture` sweeps them): on a still T-pose with sensor noise they cut the angles'
 /// jitter 3.6x (0.199 -> 0.056 deg), and on the moving-arms scene they add no lag (the
 /// best-fitting shift of the truth stays 0 frames; mean error 0.80 -> 1.26 deg). The
 /// previous starting values (1.0 Hz, 0.05) gave 3.1x with one frame of lag.
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SmoothingParams {
     /// Filter the outputs at all. Default `true`.
     pub enabled: bool,
@@ -284,13 +281,14 @@ mod tests {
     }
 
     #[test]
-    fn disabled_is_identity_and_config_parses() {
-        let p: SmoothingParams = toml::from_str("enabled = false\nbeta = 0.2").unwrap();
-        let d = SmoothingParams::default();
-        assert!(!p.enabled && p.beta == 0.2 && p.min_cutoff == d.min_cutoff);
+    fn disabled_is_identity_and_ranges_are_checked() {
+        let p = SmoothingParams {
+            enabled: false,
+            beta: 0.2,
+            ..Default::default()
+        };
         let mut f = OneEuro::new(p);
         assert_eq!(f.filter(0, &one(Some(3.0))), one(Some(3.0)));
-        assert!(toml::from_str::<SmoothingParams>("betta = 1").is_err());
         let bad = SmoothingParams {
             min_cutoff: 0.0,
             ..Default::default()
