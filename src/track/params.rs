@@ -2,8 +2,8 @@
 //!
 //! A run takes these defaults, then the config's `[tracker]` table, then each marker's own
 //! `[marker.tracker]` table (the app's config module builds its override tables from the
-//! same list, [`marker_params!`], so a parameter is declared once and the tracker needs no
-//! serde). Distances in pixels are converted to the tracker's Q8 fixed
+//! same list, [`marker_params!`], so a parameter is declared once and the tracker knows
+//! nothing of file formats). Distances in pixels are converted to the tracker's Q8 fixed
 //! point (1/256 px) once, when the tracker is built.
 
 macro_rules! define_params {
