@@ -20,6 +20,10 @@
 //! - [`stereo`]: calibration, undistortion, triangulation.
 //! - [`calibration_file`]: the `calibration.toml` format, read and validated into a
 //!   [`stereo::StereoCalibration`] and written from one.
+//! - [`assoc`]: both views and the body decide which region is which marker (the T-pose
+//!   start, recovery, validation) and what is reported.
+//! - [`body`]: the person: arm markers, segments, human length ranges, the T-pose layout
+//!   and the pairing of two views' regions, shared by the start and [`teach`].
 //! - [`calib`]: making the calibration: both cameras from a wand waved and then held
 //!   upright (ball detection, two-view geometry, bundle adjustment, the world frame).
 //! - [`pose`]: the arm model, its joint angles and their One Euro smoothing.
@@ -34,6 +38,12 @@
 //! - [`scene`]: synthetic stereo recordings with exact ground truth, for tests and the demo.
 //! - [`pipeline`]: wires the stages for one stereo frame; [`run`] drives it over sources
 //!   and writes the CSV files.
+//! - [`config`]: the `config.toml` format, read into the stages' own parameter types.
+//!
+//! The core (frame, color, track, stereo, pose, body, assoc) knows nothing of files, the
+//! CLI or HTTP: [`config`], [`calibration_file`] and [`run`] read the formats and build the
+//! core's types (`tests/core_independence.rs` fails if a core file names serde, toml, clap,
+//! `config` or `run`).
 //!
 //! Storage is allocated when a stage is built; the per-frame path only borrows it
 //! (see `tests/no_alloc.rs`). Time and randomness come from outside: the same dump and
