@@ -131,6 +131,8 @@ pub fn search_roles(cal: &StereoCalibration, lists: [&[Candidate]; 3]) -> Option
         image_right: cal.left.rotation.row(0),
         up: DVec3::Y,
         ranges: HUMAN,
+        // Teaching reads each marker's colour off its own region: all six must be seen.
+        max_missing: 0,
     })
 }
 
