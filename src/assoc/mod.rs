@@ -92,9 +92,21 @@ pub enum Reason {
     Region,
     /// A nearer marker of the same colour hides it in a view.
     Hidden,
+    /// Seen in one view only, on a ball of its colour that was in the room at the start.
+    Distractor,
 }
 
 impl Reason {
+    /// Every reason, in the order summaries list them.
+    pub const ALL: [Reason; 6] = [
+        Reason::Stereo,
+        Reason::Body,
+        Reason::Motion,
+        Reason::Region,
+        Reason::Hidden,
+        Reason::Distractor,
+    ];
+
     pub fn as_str(self) -> &'static str {
         match self {
             Reason::Stereo => "stereo",
@@ -102,6 +114,7 @@ impl Reason {
             Reason::Motion => "motion",
             Reason::Region => "region",
             Reason::Hidden => "hidden",
+            Reason::Distractor => "distractor",
         }
     }
 }
@@ -134,6 +147,7 @@ impl Status {
             Status::Rejected(Reason::Motion) => "rejected:motion",
             Status::Rejected(Reason::Region) => "rejected:region",
             Status::Rejected(Reason::Hidden) => "rejected:hidden",
+            Status::Rejected(Reason::Distractor) => "rejected:distractor",
         }
     }
 }
@@ -451,6 +465,14 @@ impl Assoc {
                 continue;
             }
             let side = if w.live[0] { Side::Left } else { Side::Right };
+            // Alone on the image of a ball of its colour that stood in the room at the
+            // start, a view says nothing: the filter may have stayed on it as the marker
+            // passed.
+            if self.on_distractor(i, side, left, right, cal) {
+                self.work[i].reason = Some(Reason::Distractor);
+                self.veto(i, side, left, right);
+                continue;
+            }
             match self.ray_check(i, side, left, right, cal) {
                 Some((true, _)) => {
                     self.work[i].one_view_ok[side.index()] = true;
@@ -472,6 +494,40 @@ impl Assoc {
             }
         }
         self.check_hidden(left, right, cal);
+    }
+
+    /// Whether marker `i`'s view in `side` sits on the image of a known distractor of its
+    /// colour (within the larger of the two radii).
+    fn on_distractor(
+        &self,
+        i: usize,
+        side: Side,
+        left: &CameraTracker,
+        right: &CameraTracker,
+        cal: &StereoCalibration,
+    ) -> bool {
+        let t = match side {
+            Side::Left => left,
+            Side::Right => right,
+        };
+        let view = &t.views()[i];
+        let Some(p) = view.position else {
+            return false;
+        };
+        let cam = camera(cal, side);
+        let r_m = if self.memory[i].radius_m > 0.0 {
+            self.memory[i].radius_m
+        } else {
+            self.params.ball_radius_m
+        };
+        self.distractors.iter().any(|&(g, x)| {
+            let z = cam.to_camera(x).z;
+            let Some(q) = cam.project(x).filter(|_| z > 0.0) else {
+                return false;
+            };
+            let r_px = (cam.fx * r_m / z).max(view.radius as f64 / 256.0);
+            g == self.group[i] && px(p).distance(q) < r_px
+        })
     }
 
     /// Drops marker `i`'s view in `side`.

@@ -82,17 +82,11 @@ pub struct MarkerSummary {
     pub lost: u64,
     pub searching: u64,
     /// Frames rejected, by reason ([`REASONS`] order).
-    pub rejected: [u64; 5],
+    pub rejected: [u64; REASONS.len()],
 }
 
 /// The association's reasons for rejecting a marker, in [`MarkerSummary::rejected`] order.
-pub const REASONS: [crate::assoc::Reason; 5] = [
-    crate::assoc::Reason::Stereo,
-    crate::assoc::Reason::Body,
-    crate::assoc::Reason::Motion,
-    crate::assoc::Reason::Region,
-    crate::assoc::Reason::Hidden,
-];
+pub const REASONS: [crate::assoc::Reason; 6] = crate::assoc::Reason::ALL;
 
 impl MarkerSummary {
     /// Mean particle likelihood (0..1, relative to a perfect match) over tracked views.
