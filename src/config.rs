@@ -20,6 +20,8 @@
 //! [[marker]]
 //! name = "l_shoulder"
 //! color = "#d0306a"
+//! color_left = "#d8306a"     # optional: the colour as one camera sees it (else `color`)
+//! color_right = "#c8346e"
 //! [marker.tracker]           # optional: this marker's own parameters
 //! sigma = 24
 //! [smoothing]                # optional: One Euro filter of the output angles
@@ -35,10 +37,14 @@
 //! pulse_max = 2000
 //! ```
 //!
+//! Markers of one `color` are a same-colour group; per-camera colours must keep every
+//! group one group in each camera ([`check_groups`]).
+//!
 //! Unknown keys are errors naming the key; every error names the file and the field (a
 //! value of the wrong type too: `line 4: camera.left.width: invalid type: ...`). A file
 //! over [`MAX_FILE_BYTES`] (1 MiB) is refused without reading past the limit.
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
@@ -187,6 +193,46 @@ pub fn marker_specs_for(markers: &[MarkerConfig], right: bool) -> Vec<MarkerSpec
     markers.iter().map(|m| m.spec_for(right)).collect()
 }
 
+/// Checks that the markers' same-colour groups are one partition whether they are formed
+/// by `color`, by the left camera's colours or by the right camera's ([`MarkerConfig::color_in`]):
+/// the association pairs a group's regions across the views, so a group must be a group in
+/// both cameras. The error is one line, `KEY.color_left (NAME): ...`, naming the two
+/// markers and what to change; `at(i)` names marker `i`'s table (`marker[3]`).
+pub fn check_groups(markers: &[MarkerConfig], at: &dyn Fn(usize) -> String) -> Result<(), String> {
+    for (b, mb) in markers.iter().enumerate() {
+        for ma in &markers[..b] {
+            for (right, camera) in [(false, "left"), (true, "right")] {
+                let (ca, cb) = (ma.color_in(right), mb.color_in(right));
+                let (a, n) = (&ma.name, &mb.name);
+                if ma.color == mb.color && ca != cb {
+                    return Err(format!(
+                        "{}.color_{camera} ({n}): {a} and {n} share color {} but their {camera} \
+                         colours differ ({} and {}); same-colour markers are one group in both \
+                         cameras: give them the same color_{camera}, or none",
+                        at(b),
+                        hex_color(mb.color),
+                        hex_color(ca),
+                        hex_color(cb)
+                    ));
+                }
+                if ma.color != mb.color && ca == cb {
+                    return Err(format!(
+                        "{}.color_{camera} ({n}): {a} and {n} have different colors ({} and {}) \
+                         but the same {camera} colour {}, so the {camera} camera would take them \
+                         for one same-colour group: give them different color_{camera} values, \
+                         or one color",
+                        at(b),
+                        hex_color(ma.color),
+                        hex_color(mb.color),
+                        hex_color(cb)
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Stereo stage parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -271,6 +317,10 @@ struct RawCalibration {
 struct RawMarker {
     name: String,
     color: String,
+    #[serde(default)]
+    color_left: Option<String>,
+    #[serde(default)]
+    color_right: Option<String>,
     #[serde(default)]
     tracker: ParamOverrides,
 }
@@ -456,12 +506,16 @@ impl Config {
             if markers.iter().any(|o| o.name == name) {
                 return Err(err(format!("{at}.name: {name:?} is configured twice")));
             }
-            let color = parse_hex_color(&m.color).ok_or_else(|| {
-                err(format!(
-                    "{at}.color ({name}): {:?} is not an sRGB hex colour like \"#d0306a\"",
-                    m.color
-                ))
-            })?;
+            let hex = |key: &str, text: &str| {
+                parse_hex_color(text).ok_or_else(|| {
+                    err(format!(
+                        "{at}.{key} ({name}): {text:?} is not an sRGB hex colour like \"#d0306a\""
+                    ))
+                })
+            };
+            let color = hex("color", &m.color)?;
+            let color_left = m.color_left.map(|c| hex("color_left", &c)).transpose()?;
+            let color_right = m.color_right.map(|c| hex("color_right", &c)).transpose()?;
             let mut params = base_params;
             m.tracker
                 .apply(&mut params)
@@ -470,11 +524,12 @@ impl Config {
             markers.push(MarkerConfig {
                 name,
                 color,
-                color_left: None,
-                color_right: None,
+                color_left,
+                color_right,
                 params,
             });
         }
+        check_groups(&markers, &|i| format!("marker[{i}]")).map_err(err)?;
 
         let s = raw.stereo;
         if !(s.max_reprojection_px.is_finite() && s.max_reprojection_px > 0.0) {
@@ -700,11 +755,12 @@ pub fn hex_color(c: [u8; 3]) -> String {
 /// the file as it was; the previous file is kept beside it as `<name>.bak`.
 ///
 /// Each marker is matched by `name` to a `[[marker]]` table (or an inline table in a
-/// `marker = [...]` array) and only the text of its `color` value is replaced (the value's
-/// span from `toml_edit`'s parser, so comments, order, spacing and quoting elsewhere stay
-/// byte-identical). A marker the file does not have is appended as a new
-/// `[[marker]]` table with its name and colour; markers of the file that are not given are
-/// left alone. The edited text must still load as a config before anything is written.
+/// `marker = [...]` array) and only the text of its colours is edited (the values' spans
+/// from `toml_edit`'s parser, so comments, order, spacing and quoting elsewhere stay
+/// byte-identical): the `color` value is replaced, and `color_left` / `color_right` are
+/// replaced, added after `color` or removed as the marker has them ([`with_marker_colors`]).
+/// A marker the file does not have is appended as a new `[[marker]]` table with its name
+/// and colours; markers of the file that are not given are left alone. The edited text must still load as a config before anything is written.
 /// The file is replaced as [`replace_file`] does it.
 pub fn write_markers_atomically(path: &Path, markers: &[MarkerConfig]) -> Result<(), ConfigError> {
     let err = |message: String| ConfigError {
@@ -871,21 +927,27 @@ struct RawColors {
 struct RawColor {
     name: String,
     color: String,
+    #[serde(default)]
+    color_left: Option<String>,
+    #[serde(default)]
+    color_right: Option<String>,
 }
 
-/// The colours of a colours file's text, checked against `markers`: `(marker index,
-/// colour)` per table. Errors name the file and the table's key.
+/// `markers` with a colours file's text laid over them (see [`Config::apply_colors`]).
+/// Errors name the file and the table's key.
 fn parse_colors(
     path: &Path,
     text: &str,
     markers: &[MarkerConfig],
-) -> Result<Vec<(usize, [u8; 3])>, ConfigError> {
+) -> Result<Vec<MarkerConfig>, ConfigError> {
     let err = |message: String| ConfigError {
         file: path.to_path_buf(),
         message,
     };
     let raw: RawColors = from_toml(text).map_err(err)?;
-    let mut out = Vec::with_capacity(raw.marker.len());
+    let mut out = markers.to_vec();
+    // The colours file's table of each marker, if it has one.
+    let mut table: Vec<Option<usize>> = vec![None; markers.len()];
     for (i, m) in raw.marker.iter().enumerate() {
         let name = m.name.trim();
         let k = markers.iter().position(|c| c.name == name).ok_or_else(|| {
@@ -898,33 +960,60 @@ fn parse_colors(
                     .join(", ")
             ))
         })?;
-        let color = parse_hex_color(&m.color).ok_or_else(|| {
-            err(format!(
-                "marker[{i}].color ({name}): {:?} is not an sRGB hex colour like \"#d0306a\"",
-                m.color
-            ))
-        })?;
-        out.push((k, color));
+        let hex = |key: &str, text: &str| {
+            parse_hex_color(text).ok_or_else(|| {
+                err(format!(
+                    "marker[{i}].{key} ({name}): {text:?} is not an sRGB hex colour like \
+                     \"#d0306a\""
+                ))
+            })
+        };
+        out[k].color = hex("color", &m.color)?;
+        out[k].color_left = m
+            .color_left
+            .as_deref()
+            .map(|c| hex("color_left", c))
+            .transpose()?;
+        out[k].color_right = m
+            .color_right
+            .as_deref()
+            .map(|c| hex("color_right", c))
+            .transpose()?;
+        table[k] = Some(i);
     }
+    check_groups(&out, &|k| match table[k] {
+        Some(t) => format!("marker[{t}]"),
+        None => format!("the config's marker[{k}]"),
+    })
+    .map_err(err)?;
     Ok(out)
 }
 
 impl Config {
-    /// The colours file: `[[marker]]` tables of `name` and `color` only, laid over the
-    /// config's markers by name. It is what the setup page's Save writes when the config
-    /// itself is not to be written (the packaged `/etc/marker-mocap/config.toml`, read-only
-    /// under the service's `ProtectSystem=strict`: the unit gives
-    /// `--colors /var/lib/marker-mocap/colors.toml`, in its `StateDirectory`).
+    /// The colours file: `[[marker]]` tables of `name`, `color` and optionally
+    /// `color_left` / `color_right` only, laid over the config's markers by name. It is
+    /// what the setup page's Save writes when the config itself is not to be written (the
+    /// packaged `/etc/marker-mocap/config.toml`, read-only under the service's
+    /// `ProtectSystem=strict`: the unit gives `--colors /var/lib/marker-mocap/colors.toml`,
+    /// in its `StateDirectory`).
     ///
     /// ```toml
     /// [[marker]]
     /// name = "l_hand"
     /// color = "#2f8ad0"
+    /// [[marker]]
+    /// name = "l_shoulder"
+    /// color = "#d0306a"
+    /// color_left = "#d8306a"     # the colour as each camera sees it
+    /// color_right = "#c8346e"
     /// ```
     ///
-    /// Lays the colours file at `path` over the markers' colours. A file that does not
-    /// exist yet (nothing saved) changes nothing; a name that is not one of the config's
-    /// markers, a bad colour or any other key is an error naming the file and the key.
+    /// Lays the colours file at `path` over the markers' colours: a marker with a table
+    /// takes all three from it (a key the table lacks is `None`, the common `color`). A
+    /// file that does not exist yet (nothing saved) changes nothing; a name that is not one
+    /// of the config's markers, a bad colour, any other key, or colours that group the
+    /// markers differently in the two cameras ([`check_groups`]) is an error naming the
+    /// file and the key, and changes nothing.
     pub fn apply_colors(&mut self, path: &Path) -> Result<(), ConfigError> {
         let text = match read_text(path, MAX_FILE_BYTES, "colours file") {
             Ok(t) => t,
@@ -936,17 +1025,16 @@ impl Config {
                 })
             }
         };
-        for (k, color) in parse_colors(path, &text, &self.markers)? {
-            self.markers[k].color = color;
-        }
+        self.markers = parse_colors(path, &text, &self.markers)?;
         Ok(())
     }
 }
 
 /// Writes `edited`'s colours into the colours file at `path` (creating it), each marker's
-/// `color` value replaced in place or its table appended, every other byte kept, as
+/// colours edited in place or its table appended, every other byte kept, as
 /// [`write_markers_atomically`] does for a config; `markers` are the config's, which every
-/// name must be one of. The file is replaced as [`replace_file`] does it.
+/// name must be one of, and the file laid over them must still pass [`check_groups`].
+/// The file is replaced as [`replace_file`] does it.
 pub fn write_colors_atomically(
     path: &Path,
     edited: &[MarkerConfig],
@@ -970,8 +1058,23 @@ pub fn write_colors_atomically(
     replace_file(path, edited_text.as_bytes()).map_err(err)
 }
 
-/// The config text with each marker's `color` value replaced (see
-/// [`write_markers_atomically`]).
+/// Where a `[[marker]]` table of a file has its name and colours.
+struct MarkerSpans {
+    name: String,
+    /// The `color` value.
+    color: Option<Range<usize>>,
+    /// The key and the value of `color_left` and of `color_right`.
+    per_camera: [Option<(Range<usize>, Range<usize>)>; 2],
+    /// An inline table of a `marker = [...]` array.
+    inline: bool,
+}
+
+const PER_CAMERA_KEYS: [&str; 2] = ["color_left", "color_right"];
+
+/// The config (or colours file) text with each marker's colours written, every other
+/// byte kept (see [`write_markers_atomically`]): its `color` value replaced in place; its
+/// `color_left` / `color_right` value replaced, added on a line after `color` (after the
+/// value in an inline table), or, where the marker has none, its line removed.
 pub fn with_marker_colors(text: &str, markers: &[MarkerConfig]) -> Result<String, String> {
     let doc = toml_edit::ImDocument::parse(text).map_err(|e| {
         let line = e
@@ -982,53 +1085,113 @@ pub fn with_marker_colors(text: &str, markers: &[MarkerConfig]) -> Result<String
             None => e.message().trim().to_string(),
         }
     })?;
-    // (span of the colour value, name) of every marker table in the file.
-    let mut found: Vec<(Option<std::ops::Range<usize>>, String)> = Vec::new();
+    let mut found: Vec<MarkerSpans> = Vec::new();
     match doc.get("marker") {
         None => {}
         Some(toml_edit::Item::ArrayOfTables(a)) => {
             for t in a.iter() {
-                let name = t.get("name").and_then(|n| n.as_str()).unwrap_or("");
-                let span = t
-                    .get("color")
-                    .and_then(|c| c.as_value())
-                    .and_then(|v| v.span());
-                found.push((span, name.trim().to_string()));
+                let value = |k: &str| t.get(k).and_then(|c| c.as_value()).and_then(|v| v.span());
+                found.push(MarkerSpans {
+                    name: t
+                        .get("name")
+                        .and_then(|n| n.as_str())
+                        .unwrap_or("")
+                        .trim()
+                        .into(),
+                    color: value("color"),
+                    per_camera: PER_CAMERA_KEYS
+                        .map(|k| t.key(k).and_then(|key| Some((key.span()?, value(k)?)))),
+                    inline: false,
+                });
             }
         }
         Some(toml_edit::Item::Value(toml_edit::Value::Array(a))) => {
             for v in a.iter() {
                 if let Some(t) = v.as_inline_table() {
-                    let name = t.get("name").and_then(|n| n.as_str()).unwrap_or("");
-                    found.push((t.get("color").and_then(|c| c.span()), name.trim().into()));
+                    let value = |k: &str| t.get(k).and_then(|c| c.span());
+                    found.push(MarkerSpans {
+                        name: t
+                            .get("name")
+                            .and_then(|n| n.as_str())
+                            .unwrap_or("")
+                            .trim()
+                            .into(),
+                        color: value("color"),
+                        per_camera: PER_CAMERA_KEYS
+                            .map(|k| t.key(k).and_then(|key| Some((key.span()?, value(k)?)))),
+                        inline: true,
+                    });
                 }
             }
         }
         Some(_) => return Err("marker: is not an array of [[marker]] tables".into()),
     }
-    let mut edits: Vec<(std::ops::Range<usize>, String)> = Vec::new();
+    let quoted = |c: [u8; 3]| format!("\"{}\"", hex_color(c));
+    let mut edits: Vec<(Range<usize>, String)> = Vec::new();
     let mut appended = String::new();
     for m in markers {
-        let new = format!("\"{}\"", hex_color(m.color));
-        match found.iter().find(|(_, n)| *n == m.name) {
-            Some((Some(span), _)) => edits.push((span.clone(), new)),
-            Some((None, _)) => {
-                return Err(format!(
-                    "marker {:?}: has no color value to replace",
-                    m.name
-                ))
+        let own = [m.color_left, m.color_right];
+        let Some(f) = found.iter().find(|f| f.name == m.name) else {
+            use std::fmt::Write as _;
+            let _ = write!(
+                appended,
+                "\n[[marker]]\nname = \"{}\"\ncolor = {}\n",
+                m.name,
+                quoted(m.color)
+            );
+            for (key, c) in PER_CAMERA_KEYS.iter().zip(own) {
+                if let Some(c) = c {
+                    let _ = writeln!(appended, "{key} = {}", quoted(c));
+                }
             }
-            None => {
-                use std::fmt::Write as _;
-                let _ = write!(
-                    appended,
-                    "\n[[marker]]\nname = \"{}\"\ncolor = {new}\n",
-                    m.name
-                );
+            continue;
+        };
+        let Some(color) = &f.color else {
+            return Err(format!(
+                "marker {:?}: has no color value to replace",
+                m.name
+            ));
+        };
+        edits.push((color.clone(), quoted(m.color)));
+        // New keys go after the `color` line (indented as it is), or after its value in
+        // an inline table.
+        let (at, indent) = if f.inline {
+            (color.end, "")
+        } else {
+            let line_start = text[..color.start].rfind('\n').map_or(0, |i| i + 1);
+            let lead = &text[line_start..];
+            let indent = &lead[..lead.len() - lead.trim_start_matches([' ', '\t']).len()];
+            let at = text[color.end..]
+                .find('\n')
+                .map_or(text.len(), |i| color.end + i + 1);
+            (at, indent)
+        };
+        let mut insert = String::new();
+        for ((key, c), spans) in PER_CAMERA_KEYS.iter().zip(own).zip(&f.per_camera) {
+            match (spans, c) {
+                (Some((_, value)), Some(c)) => edits.push((value.clone(), quoted(c))),
+                (Some((k, value)), None) => {
+                    edits.push((removal(text, k.start..value.end, f.inline), String::new()))
+                }
+                (None, Some(c)) if f.inline => {
+                    insert.push_str(&format!(", {key} = {}", quoted(c)));
+                }
+                (None, Some(c)) => {
+                    if at == text.len() && !text.ends_with('\n') && insert.is_empty() {
+                        insert.push('\n');
+                    }
+                    insert.push_str(&format!("{indent}{key} = {}\n", quoted(c)));
+                }
+                (None, None) => {}
             }
         }
+        if !insert.is_empty() {
+            edits.push((at..at, insert));
+        }
     }
-    edits.sort_by_key(|(r, _)| std::cmp::Reverse(r.start));
+    // From the end, so earlier spans stay valid; of two edits at one place the removal
+    // (the longer range) goes first, so an insertion there is not removed with it.
+    edits.sort_by_key(|(r, _)| std::cmp::Reverse((r.start, r.end)));
     let mut out = text.to_string();
     for (r, new) in edits {
         out.replace_range(r, &new);
@@ -1040,6 +1203,39 @@ pub fn with_marker_colors(text: &str, markers: &[MarkerConfig]) -> Result<String
         out.push_str(&appended);
     }
     Ok(out)
+}
+
+/// The text to remove with a `key = value` pair spanning `pair`: its whole line in a
+/// standard table (a comment after it too) when nothing else is on it, else the pair
+/// alone; in an inline table, the pair and the comma before it (or after it, for the
+/// first pair).
+fn removal(text: &str, pair: Range<usize>, inline: bool) -> Range<usize> {
+    if inline {
+        let before = text[..pair.start].trim_end_matches([' ', '\t']);
+        if let Some(comma) = before.strip_suffix(',') {
+            return comma.len()..pair.end;
+        }
+        let after = &text[pair.end..];
+        let rest = after.trim_start_matches([' ', '\t']);
+        return match rest.strip_prefix(',') {
+            Some(next) => {
+                let skip = after.len() - next.trim_start_matches([' ', '\t']).len();
+                pair.start..pair.end + skip
+            }
+            None => pair,
+        };
+    }
+    let line_start = text[..pair.start].rfind('\n').map_or(0, |i| i + 1);
+    let line_end = text[pair.end..]
+        .find('\n')
+        .map_or(text.len(), |i| pair.end + i + 1);
+    let tail = text[pair.end..line_end].trim();
+    if text[line_start..pair.start].trim().is_empty() && (tail.is_empty() || tail.starts_with('#'))
+    {
+        line_start..line_end
+    } else {
+        pair
+    }
 }
 
 #[cfg(test)]
@@ -1538,6 +1734,260 @@ colors = ["#d0306a", "#2f8ad0"]
             .unwrap_err()
             .to_string();
         assert!(e.contains("wand: section [wand] is missing"), "{e}");
+    }
+
+    /// `GOOD` with per-camera colours for the shoulders (both of them, so they stay one
+    /// group in each camera).
+    fn per_camera() -> String {
+        GOOD.replacen(
+            "color = \"#d0306a\"\n",
+            "color = \"#d0306a\"\ncolor_left = \"#d8306a\"\ncolor_right = \"#c8346e\"\n",
+            1,
+        )
+        .replacen(
+            "color = \"d0306a\"\n",
+            "color = \"d0306a\"\ncolor_right = \"#c8346e\"\ncolor_left = \"d8306a\"\n",
+            1,
+        )
+    }
+
+    #[test]
+    fn per_camera_colours_are_read() {
+        let c = parse(&per_camera()).unwrap();
+        for m in &c.markers {
+            assert_eq!(m.color, [0xd0, 0x30, 0x6a]);
+            assert_eq!(m.color_left, Some([0xd8, 0x30, 0x6a]));
+            assert_eq!(m.color_right, Some([0xc8, 0x34, 0x6e]));
+            assert_eq!(m.color_in(false), [0xd8, 0x30, 0x6a]);
+            assert_eq!(m.spec_for(true).color, [0xc8, 0x34, 0x6e]);
+        }
+        // Without them each camera looks for `color`.
+        let c = parse(GOOD).unwrap();
+        assert_eq!(c.markers[0].color_left, None);
+        assert_eq!(c.markers[0].color_in(true), c.markers[0].color);
+        let e = parse(&per_camera().replacen("\"#c8346e\"", "\"blue\"", 1))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with(
+                "/cfg/run/config.toml: marker[0].color_right (l_shoulder): \"blue\" \
+                           is not an sRGB hex colour"
+            ),
+            "{e}"
+        );
+        let e = parse(&per_camera().replacen("color_left = \"d8306a\"", "color_left = 7", 1))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("marker[1].color_left: invalid type"), "{e}");
+    }
+
+    #[test]
+    fn per_camera_colours_must_group_the_markers_alike() {
+        // The shoulders share `color` but only one of them has a left colour of its own.
+        let one = GOOD.replacen(
+            "color = \"#d0306a\"\n",
+            "color = \"#d0306a\"\ncolor_left = \"#d8306a\"\n",
+            1,
+        );
+        let e = parse(&one).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "/cfg/run/config.toml: marker[1].color_left (r_shoulder): l_shoulder and \
+             r_shoulder share color #d0306a but their left colours differ (#d8306a and \
+             #d0306a); same-colour markers are one group in both cameras: give them the same \
+             color_left, or none"
+        );
+        // Different colours, but one and the same in the right camera.
+        let split = per_camera()
+            .replacen("color = \"d0306a\"", "color = \"#2f8ad0\"", 1)
+            .replacen("color_left = \"d8306a\"", "color_left = \"#2f8ad0\"", 1);
+        let e = parse(&split).unwrap_err().to_string();
+        assert!(
+            e.contains(
+                "marker[1].color_right (r_shoulder): l_shoulder and r_shoulder have different \
+                 colors (#d0306a and #2f8ad0) but the same right colour #c8346e"
+            ),
+            "{e}"
+        );
+        assert!(!e.contains('\n'), "{e}");
+        // Two groups that differ in each camera are fine, whatever their common colours.
+        let fine = split.replacen(
+            "color_right = \"#c8346e\"\ncolor_left",
+            "color_right = \"#3090e0\"\ncolor_left",
+            1,
+        );
+        let c = parse(&fine).unwrap();
+        assert_eq!(c.markers[1].color_in(true), [0x30, 0x90, 0xe0]);
+    }
+
+    fn colours(m: &mut MarkerConfig, left: Option<[u8; 3]>, right: Option<[u8; 3]>) {
+        m.color_left = left;
+        m.color_right = right;
+    }
+
+    #[test]
+    fn per_camera_colours_are_written_added_and_removed_in_place() {
+        let text = per_camera().replace(
+            "color_left = \"#d8306a\"",
+            "  color_left   =   '#d8306a'   # left cam, by hand",
+        );
+        let mut c = parse(&text).unwrap();
+        // The left colours replaced, the right ones removed (r_shoulder has them in the
+        // other order).
+        for m in &mut c.markers {
+            colours(m, Some([1, 2, 3]), None);
+        }
+        let out = with_marker_colors(&text, &c.markers).unwrap();
+        let want = text
+            .replace("'#d8306a'", "\"#010203\"")
+            .replace("color_left = \"d8306a\"", "color_left = \"#010203\"")
+            .replace("color_right = \"#c8346e\"\n", "")
+            .replace("color = \"d0306a\"", "color = \"#d0306a\"");
+        assert_eq!(out, want);
+        let back = parse(&out).unwrap();
+        assert_eq!(back.markers[1].color_left, Some([1, 2, 3]));
+        assert_eq!(back.markers[1].color_right, None);
+        // Both removed: the lines go, comment and all; the file is GOOD again.
+        for m in &mut c.markers {
+            colours(m, None, None);
+        }
+        let bare = with_marker_colors(&out, &c.markers).unwrap();
+        assert_eq!(
+            bare,
+            GOOD.replace("color = \"d0306a\"", "color = \"#d0306a\"")
+        );
+        // Added after `color`, and in a new table.
+        for m in &mut c.markers {
+            colours(m, Some([7, 8, 9]), Some([10, 11, 12]));
+        }
+        let mut hand = MarkerConfig::new("l_hand", [9, 9, 9], MarkerParams::default());
+        colours(&mut hand, Some([1, 1, 1]), Some([2, 2, 2]));
+        c.markers.push(hand);
+        let out = with_marker_colors(&bare, &c.markers).unwrap();
+        assert!(
+            out.contains(
+                "name = \"r_shoulder\"\ncolor = \"#d0306a\"\ncolor_left = \"#070809\"\n\
+                 color_right = \"#0a0b0c\"\n[marker.tracker]"
+            ),
+            "{out}"
+        );
+        assert!(
+            out.ends_with(
+                "\n[[marker]]\nname = \"l_hand\"\ncolor = \"#090909\"\n\
+                 color_left = \"#010101\"\ncolor_right = \"#020202\"\n"
+            ),
+            "{out}"
+        );
+        let back = parse(&out).unwrap();
+        for (a, b) in back.markers.iter().zip(&c.markers) {
+            assert_eq!(
+                (a.color, a.color_left, a.color_right),
+                (b.color, b.color_left, b.color_right),
+                "{}",
+                a.name
+            );
+        }
+        // The indentation of the `color` line is kept, a comment after it too; a file
+        // without a final newline gets one first.
+        let mut m = MarkerConfig::new("a", [1, 1, 1], MarkerParams::default());
+        colours(&mut m, None, Some([2, 2, 2]));
+        let text = "[[marker]]\n  name = \"a\"\n  color = \"#010101\" # c\n";
+        assert_eq!(
+            with_marker_colors(text, std::slice::from_ref(&m)).unwrap(),
+            format!("{text}  color_right = \"#020202\"\n")
+        );
+        let text = "[[marker]]\nname = \"a\"\ncolor = \"#010101\"";
+        assert_eq!(
+            with_marker_colors(text, &[m]).unwrap(),
+            format!("{text}\ncolor_right = \"#020202\"\n")
+        );
+    }
+
+    #[test]
+    fn per_camera_colours_in_inline_tables() {
+        let text = "marker = [\n  { name = \"a\", color = \"#010101\" },\n  \
+                    { color_left = \"#030303\", name = \"b\", color = \"#020202\", \
+                    color_right = \"#040404\" },\n]\n";
+        let mut a = MarkerConfig::new("a", [1, 1, 1], MarkerParams::default());
+        colours(&mut a, Some([5, 5, 5]), None);
+        let b = MarkerConfig::new("b", [2, 2, 2], MarkerParams::default());
+        assert_eq!(
+            with_marker_colors(text, &[a, b]).unwrap(),
+            "marker = [\n  { name = \"a\", color = \"#010101\", color_left = \"#050505\" },\n  \
+             { name = \"b\", color = \"#020202\" },\n]\n"
+        );
+    }
+
+    #[test]
+    fn a_colours_file_carries_per_camera_colours() {
+        let tmp = tempfile::Builder::new()
+            .prefix("mm-config-colors-cam-")
+            .tempdir()
+            .unwrap();
+        let file = tmp.path().join("colors.toml");
+        let config = parse(GOOD).unwrap();
+        // The shoulders, one group, seen differently by the two cameras.
+        let mut edited = config.markers.clone();
+        for m in &mut edited {
+            colours(m, Some([0xd8, 0x30, 0x6a]), Some([0xc8, 0x34, 0x6e]));
+        }
+        write_colors_atomically(&file, &edited, &config.markers).unwrap();
+        let text = std::fs::read_to_string(&file).unwrap();
+        assert_eq!(
+            text.matches("color_left = \"#d8306a\"").count(),
+            2,
+            "{text}"
+        );
+        let mut c = parse(GOOD).unwrap();
+        c.apply_colors(&file).unwrap();
+        for m in &c.markers {
+            assert_eq!(m.color_in(false), [0xd8, 0x30, 0x6a]);
+            assert_eq!(m.color_in(true), [0xc8, 0x34, 0x6e]);
+        }
+        // Both cameras agree again: the per-camera keys go, a comment added by hand stays.
+        std::fs::write(&file, format!("# mine\n{text}")).unwrap();
+        for m in &mut edited {
+            colours(m, None, None);
+            m.color = [1, 2, 3];
+        }
+        write_colors_atomically(&file, &edited, &config.markers).unwrap();
+        let text = std::fs::read_to_string(&file).unwrap();
+        assert!(
+            text.starts_with("# mine\n") && !text.contains("color_left"),
+            "{text}"
+        );
+        let mut c = parse(GOOD).unwrap();
+        c.apply_colors(&file).unwrap();
+        assert_eq!(c.markers[1].color_in(true), [1, 2, 3]);
+        // A table replaces all of a marker's colours: per-camera colours of the config
+        // give way to a table of `color` alone.
+        let mut c = parse(&per_camera()).unwrap();
+        c.apply_colors(&file).unwrap();
+        assert_eq!(c.markers[0].color_left, None);
+        // A colours file that groups differently in one camera is refused, naming its
+        // table, and changes nothing.
+        std::fs::write(
+            &file,
+            "[[marker]]\nname = \"r_shoulder\"\ncolor = \"#d0306a\"\ncolor_left = \"#000000\"\n",
+        )
+        .unwrap();
+        let mut c = parse(GOOD).unwrap();
+        let e = c.apply_colors(&file).unwrap_err().to_string();
+        assert!(
+            e.starts_with(&format!(
+                "{}: marker[0].color_left (r_shoulder): ",
+                file.display()
+            )),
+            "{e}"
+        );
+        assert_eq!(c.markers[1].color_left, None);
+        edited[0].color = [0xd0, 0x30, 0x6a];
+        let before = std::fs::read_to_string(&file).unwrap();
+        let e = write_colors_atomically(&file, &edited[..1], &config.markers)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("color_left"), "{e}");
+        assert_eq!(std::fs::read_to_string(&file).unwrap(), before);
     }
 
     #[test]
