@@ -338,3 +338,149 @@ fn teach_time() {
     let check_ms = t1.elapsed().as_secs_f64() * 1000.0 / n as f64;
     println!("teach: {ms:.1} ms per 640x480 stereo frame (both views); check: {check_ms:.1} ms");
 }
+
+/// Colour distance `d` (the particles' own) of `rgb` from the reference `of`.
+fn d(rec: &Rec, of: [u8; 3], rgb: [u8; 3]) -> f64 {
+    let f = marker_mocap::color::features(marker_mocap::color::rgb_to_ycbcr(rgb));
+    (rec.config.tracker.color_model(of).distance2(&f) as f64).sqrt()
+}
+
+/// Two cameras that render the colours differently: the left one's red gain 20 % up, the
+/// right one's 20 % down. The pink shoulders then differ by more than σ between the views
+/// (35 against σ = 24; the proposal's note says how far), the green elbows and blue
+/// hands by less: only the shoulders get colours per camera, each nearer its own view's
+/// pixels than the other camera's colour is. With the webcam preset's gentler response
+/// (3-4 % gains, drift, vignetting; all groups under 10 apart) nobody does.
+#[test]
+fn teach_proposes_per_camera_colours_where_the_views_differ_by_more_than_sigma() {
+    use marker_mocap::scene::Response;
+    let apart = Response {
+        gains: [[1.2, 1.0, 1.0], [0.8, 1.0, 1.0]],
+        ..Response::IDEAL
+    };
+    let rec = record(
+        "teach-cameras",
+        &scene::preset("tpose")
+            .unwrap()
+            .with_response(apart)
+            .with_frames(1),
+    );
+    let (l, r) = rec.frames();
+    let p = teach::propose(&l, Some(&r), &rec.config.tracker);
+    assert!(p.tpose, "{:?}", p.warnings);
+    let sigma = rec.config.tracker.sigma as f64;
+    let truth = rec.renderer.truth(0);
+    for m in &p.markers {
+        println!(
+            "{}: {:02x?} left {:02x?} right {:02x?}",
+            m.name, m.rgb, m.rgb_left, m.rgb_right
+        );
+        if !m.name.ends_with("shoulder") {
+            assert_eq!((m.rgb_left, m.rgb_right), (None, None), "{}", m.name);
+            continue;
+        }
+        let (cl, cr) = (m.rgb_left.unwrap(), m.rgb_right.unwrap());
+        assert!(
+            d(&rec, cl, cr) > sigma && d(&rec, cr, cl) > sigma,
+            "{cl:?} {cr:?}"
+        );
+        // Each camera's colour is the nearer one to that view's own pixels at the truth.
+        let t = truth.iter().find(|t| t.name == m.name).unwrap();
+        let at = |f: &YuyvFrame<&[u8]>, p: glam::DVec2| {
+            teach::sample_at(f, p.x.round() as i32, p.y.round() as i32).unwrap()
+        };
+        let (sl, sr) = (at(&l, t.left), at(&r, t.right));
+        assert!(d(&rec, cl, sl) < d(&rec, cr, sl), "{sl:?}");
+        assert!(d(&rec, cr, sr) < d(&rec, cl, sr), "{sr:?}");
+    }
+    let note = p.notes.iter().find(|n| n.contains("differently")).unwrap();
+    assert!(note.contains("l_shoulder/r_shoulder"), "{note}");
+    // The command writes them, the config takes them, and each camera's check with its
+    // own colours passes.
+    let (out, log) = rec.teach(None);
+    println!("{out}{log}");
+    assert_eq!(out.matches("color_left = ").count(), 2, "{out}");
+    assert!(!log.contains("warning"), "{log}");
+    let parsed = Config::parse(&rec.config_path, &(rec.header() + &out)).unwrap();
+    assert_eq!(parsed.markers[0].color_left, p.markers[0].rgb_left);
+    assert_eq!(parsed.markers[3].color_right, p.markers[0].rgb_right);
+    assert_eq!(teach::check(&parsed, &l, &r), vec![]);
+
+    let rec = record(
+        "teach-webcams",
+        &scene::preset("tpose")
+            .unwrap()
+            .with_response(Response::WEBCAMS)
+            .with_frames(1),
+    );
+    let (l, r) = rec.frames();
+    let p = teach::propose(&l, Some(&r), &rec.config.tracker);
+    assert!(p.tpose, "{:?}", p.warnings);
+    assert!(
+        p.markers
+            .iter()
+            .all(|m| m.rgb_left.is_none() && m.rgb_right.is_none()),
+        "{p:?}"
+    );
+    assert!(!p.to_toml().contains("color_left"));
+}
+
+/// The start-up check scans each view for that camera's colours: with the shoulders' right
+/// colour moved away from what the right camera shows, the left view still names the
+/// decoy of the shoulders' colour and the right view finds no shoulders (and no decoy).
+#[test]
+fn the_check_runs_each_camera_with_its_own_colours() {
+    let rec = record(
+        "teach-check-cameras",
+        &scene::preset("tpose")
+            .unwrap()
+            .with_decoy(true)
+            .with_frames(1),
+    );
+    let (l, r) = rec.frames();
+    let mut markers = rec.config.markers.clone();
+    for m in markers.iter_mut().filter(|m| m.name.ends_with("shoulder")) {
+        m.color_right = Some([20, 200, 200]);
+    }
+    let warnings = teach::check_markers(&markers, &[(Camera::Left, &l), (Camera::Right, &r)]);
+    for w in &warnings {
+        println!("{w}");
+    }
+    let shoulders = |w: &&Warning| match w {
+        Warning::Background { markers, .. } | Warning::Missing { markers, .. } => {
+            markers == "l_shoulder/r_shoulder"
+        }
+        _ => false,
+    };
+    let of = |cam: Camera| -> Vec<&Warning> {
+        warnings
+            .iter()
+            .filter(shoulders)
+            .filter(|w| {
+                matches!(w, Warning::Background { camera, .. } | Warning::Missing { camera, .. }
+                    if *camera == cam)
+            })
+            .collect()
+    };
+    assert!(
+        matches!(
+            of(Camera::Left)[..],
+            [Warning::Background {
+                taken_at_start: true,
+                ..
+            }]
+        ),
+        "{warnings:?}"
+    );
+    assert!(
+        matches!(
+            of(Camera::Right)[..],
+            [Warning::Missing {
+                rgb: [20, 200, 200],
+                needed: 2,
+                ..
+            }]
+        ),
+        "{warnings:?}"
+    );
+}

@@ -21,8 +21,10 @@
 //!    since the person faces the cameras. Otherwise the marker-like blobs (compact, under 2
 //!    % of the frame) are named `marker1..` by group.
 //! 5. **Both cameras.** Each view is taught on its own; a group's colour is the median over
-//!    its blobs' pixels in both views, and a warning says when the views' colours for the
-//!    same markers are `σ` or more apart (white balance or exposure differs).
+//!    its blobs' pixels in both views. When the two views' medians are more than `σ` apart
+//!    in the tracker's distance (white balance or exposure differs: one colour would sit a
+//!    σ or more off the marker in one camera), the group also gets `color_left` and
+//!    `color_right`, each view's own median, and a note says so.
 //!
 //! Cost: one HSV conversion per pixel and a flood fill: 28 ms for a 640x480 stereo frame
 //! (both views) on the shared 2-core x86 build box at opt-level 2, measured by
@@ -30,6 +32,7 @@
 //! region table. Teaching allocates freely: it runs once, not per frame.
 //!
 //! ## Checks ([`check`])
+//! Each camera is checked with its own colours ([`MarkerConfig::color_in`]).
 //! - **Colours too close.** For two groups `a`, `b` of different colours, `d` is the
 //!   distance from `b`'s reference colour to `a`'s model (the same `d²` particles use). The
 //!   check warns when `d < region_sigmas·σ` of either marker (2.5·24 = 60 by default). Then
@@ -97,6 +100,8 @@ impl fmt::Display for Camera {
 pub enum Warning {
     /// Two groups' colours are nearer than the likelihood can separate.
     TooClose {
+        /// The camera whose colours these are, where the two cameras' colours differ.
+        camera: Option<Camera>,
         a: String,
         b: String,
         a_rgb: [u8; 3],
@@ -133,14 +138,6 @@ pub enum Warning {
         found: usize,
         needed: usize,
     },
-    /// The two views see the same markers' colour differently.
-    CamerasDisagree {
-        markers: String,
-        left: [u8; 3],
-        right: [u8; 3],
-        distance: f64,
-        sigma: f64,
-    },
     /// Teaching did not see a T-pose of three colour groups of two in a view.
     NoTPose { camera: Camera, groups: usize },
     /// The two views found different numbers of colour groups (no T-pose in either).
@@ -151,6 +148,7 @@ impl fmt::Display for Warning {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Warning::TooClose {
+                camera,
                 a,
                 b,
                 a_rgb,
@@ -159,9 +157,14 @@ impl fmt::Display for Warning {
                 limit,
             } => write!(
                 f,
-                "colours too close: {a} {} and {b} {} are {distance:.1} apart, under \
+                "colours too close{}: {a} {} and {b} {} are {distance:.1} apart, under \
                  region_sigmas·σ = {limit:.1}: the likelihood cannot tell them apart and \
                  recovery may swap them",
+                match camera {
+                    Some(Camera::Left) => " in the left camera",
+                    Some(Camera::Right) => " in the right camera",
+                    None => "",
+                },
                 hex_color(*a_rgb),
                 hex_color(*b_rgb)
             ),
@@ -205,20 +208,6 @@ impl fmt::Display for Warning {
                 "{camera} view: {found} region(s) of {markers}'s colour {}, {needed} needed: \
                  the T-pose initialisation will wait",
                 hex_color(*rgb)
-            ),
-            Warning::CamerasDisagree {
-                markers,
-                left,
-                right,
-                distance,
-                sigma,
-            } => write!(
-                f,
-                "cameras disagree on {markers}: left sees {}, right {} ({distance:.1} apart, \
-                 σ = {sigma:.0}); using the median of both; match the cameras' white balance \
-                 and exposure",
-                hex_color(*left),
-                hex_color(*right)
             ),
             Warning::NoTPose { camera, groups } => write!(
                 f,
@@ -444,7 +433,12 @@ fn group_blobs(blobs: &[ColorBlob], p: &MarkerParams) -> Vec<Vec<usize>> {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Proposed {
     pub name: String,
+    /// The colour of both views together (the config's `color`).
     pub rgb: [u8; 3],
+    /// The colour in each view, where the two views' colours are more than σ apart
+    /// (`color_left` / `color_right`); `None` when they agree (or one view was taught).
+    pub rgb_left: Option<[u8; 3]>,
+    pub rgb_right: Option<[u8; 3]>,
     /// Where it was seen (centroid, pixels) in each view.
     pub left: Option<(f64, f64)>,
     pub right: Option<(f64, f64)>,
@@ -463,7 +457,8 @@ pub struct Proposal {
 }
 
 impl Proposal {
-    /// The `[[marker]]` tables, one per marker (same colour string within a group).
+    /// The `[[marker]]` tables, one per marker (same colour strings within a group), with
+    /// `color_left` / `color_right` where the views' colours differ.
     pub fn to_toml(&self) -> String {
         let mut s = String::new();
         for m in &self.markers {
@@ -472,6 +467,11 @@ impl Proposal {
                 m.name,
                 hex_color(m.rgb)
             ));
+            for (key, c) in [("color_left", m.rgb_left), ("color_right", m.rgb_right)] {
+                if let Some(c) = c {
+                    s.push_str(&format!("{key} = \"{}\"\n", hex_color(c)));
+                }
+            }
         }
         s
     }
@@ -483,8 +483,8 @@ impl Proposal {
             .map(|m| MarkerConfig {
                 name: m.name.clone(),
                 color: m.rgb,
-                color_left: None,
-                color_right: None,
+                color_left: m.rgb_left,
+                color_right: m.rgb_right,
                 params: *p,
             })
             .collect()
@@ -566,19 +566,18 @@ pub fn propose<T: AsRef<[u8]>>(
                     .iter()
                     .flat_map(|(_, a, b)| a.samples.iter().chain(&b.samples)),
             );
+            let (mut rgb_left, mut rgb_right) = (None, None);
             if pairs.len() == 2 {
                 let per_view =
                     |i: usize| median_rgb(pairs[i].1.samples.iter().chain(&pairs[i].2.samples));
-                let (l, r) = (per_view(0), per_view(1));
-                let d = distance(&p.color_model(l), r);
-                if d >= p.sigma as f64 {
-                    out.warnings.push(Warning::CamerasDisagree {
-                        markers: format!("{lname}/{rname}"),
-                        left: l,
-                        right: r,
-                        distance: d,
-                        sigma: p.sigma as f64,
-                    });
+                if let Some((l, r)) = per_camera(
+                    p,
+                    per_view(0),
+                    per_view(1),
+                    &format!("{lname}/{rname}"),
+                    &mut out,
+                ) {
+                    (rgb_left, rgb_right) = (Some(l), Some(r));
                 }
             }
             let at = |cam: Camera, right_side: bool| {
@@ -590,12 +589,16 @@ pub fn propose<T: AsRef<[u8]>>(
             names.push(Proposed {
                 name: lname.to_string(),
                 rgb,
+                rgb_left,
+                rgb_right,
                 left: at(Camera::Left, true),
                 right: at(Camera::Right, true),
             });
             names.push(Proposed {
                 name: rname.to_string(),
                 rgb,
+                rgb_left,
+                rgb_right,
                 left: at(Camera::Left, false),
                 right: at(Camera::Right, false),
             });
@@ -658,11 +661,21 @@ pub fn propose<T: AsRef<[u8]>>(
             );
             let mut sorted = members.clone();
             sorted.sort_by(|&a, &b| lv.blobs[a].u.total_cmp(&lv.blobs[b].u));
+            let names = format!("marker{}..marker{}", n + 1, n + sorted.len());
+            let (rgb_left, rgb_right) = if other.is_empty() {
+                (None, None)
+            } else {
+                let r = median_rgb(other.iter().flat_map(|b| b.samples.iter()));
+                per_camera(p, own, r, &names, &mut out)
+                    .map_or((None, None), |(l, r)| (Some(l), Some(r)))
+            };
             for &i in &sorted {
                 n += 1;
                 out.markers.push(Proposed {
                     name: format!("marker{n}"),
                     rgb,
+                    rgb_left,
+                    rgb_right,
                     left: Some((lv.blobs[i].u, lv.blobs[i].v)),
                     right: None,
                 });
@@ -699,13 +712,39 @@ pub fn propose<T: AsRef<[u8]>>(
     out
 }
 
-/// The config's same-colour groups: member indices (config order) and their colour.
-fn config_groups(markers: &[MarkerConfig]) -> Vec<(Vec<usize>, [u8; 3])> {
-    let mut groups: Vec<(Vec<usize>, [u8; 3])> = Vec::new();
+/// A group's colours in the left and the right view, `(l, r)`, if they are more than σ
+/// apart in the tracker's colour distance (the larger of `d(l → r)` and `d(r → l)`): then
+/// one colour for both would sit a σ or more off the marker in at least one camera, and
+/// each camera gets its own (with a note saying so). `None` when they agree.
+fn per_camera(
+    p: &MarkerParams,
+    l: [u8; 3],
+    r: [u8; 3],
+    markers: &str,
+    out: &mut Proposal,
+) -> Option<([u8; 3], [u8; 3])> {
+    let d = distance(&p.color_model(l), r).max(distance(&p.color_model(r), l));
+    (d > p.sigma as f64).then(|| {
+        out.notes.push(format!(
+            "the cameras see {markers} differently: left {}, right {} ({d:.1} apart, over \
+             σ = {}): proposing color_left and color_right (matching the cameras' white \
+             balance and exposure would make one colour do)",
+            hex_color(l),
+            hex_color(r),
+            p.sigma
+        ));
+        (l, r)
+    })
+}
+
+/// The config's same-colour groups (by `color`; [`crate::config::check_groups`] keeps
+/// them the groups of each camera's colours too): member indices, config order.
+fn config_groups(markers: &[MarkerConfig]) -> Vec<Vec<usize>> {
+    let mut groups: Vec<Vec<usize>> = Vec::new();
     for (i, m) in markers.iter().enumerate() {
-        match groups.iter_mut().find(|(_, c)| *c == m.color) {
-            Some((members, _)) => members.push(i),
-            None => groups.push((vec![i], m.color)),
+        match groups.iter_mut().find(|g| markers[g[0]].color == m.color) {
+            Some(members) => members.push(i),
+            None => groups.push(vec![i]),
         }
     }
     groups
@@ -720,7 +759,8 @@ fn group_names(markers: &[MarkerConfig], members: &[usize]) -> String {
 }
 
 /// Checks a config's marker colours against a T-pose stereo frame: colours too close to
-/// separate, background regions of a marker's colour, markers not seen (module docs).
+/// separate, background regions of a marker's colour, markers not seen (module docs),
+/// each camera with its own colours ([`MarkerConfig::color_in`]).
 pub fn check<T: AsRef<[u8]>>(
     config: &Config,
     left: &YuyvFrame<T>,
@@ -739,68 +779,98 @@ pub fn check_markers<T: AsRef<[u8]>>(
 ) -> Vec<Warning> {
     let mut out = Vec::new();
     let groups = config_groups(markers);
-    let models: Vec<ColorModel> = groups
-        .iter()
-        .map(|(m, c)| markers[m[0]].params.color_model(*c))
-        .collect();
+    let params = |g: usize| &markers[groups[g][0]].params;
+    // Each group's colour in each camera.
+    let colors = |right: bool| -> Vec<[u8; 3]> {
+        groups
+            .iter()
+            .map(|g| markers[g[0]].color_in(right))
+            .collect()
+    };
+    let camera_colors = [colors(false), colors(true)];
 
-    // (a) colours too close.
+    // (a) colours too close, in each camera (once when both cameras' colours are the
+    // same for the two groups).
     for a in 0..groups.len() {
         for b in a + 1..groups.len() {
-            let (pa, pb) = (
-                &markers[groups[a].0[0]].params,
-                &markers[groups[b].0[0]].params,
-            );
-            let dab = distance(&models[a], groups[b].1);
-            let dba = distance(&models[b], groups[a].1);
-            let (la, lb) = (
-                pa.region_sigmas * pa.sigma as f64,
-                pb.region_sigmas * pb.sigma as f64,
-            );
-            if dab < la || dba < lb {
-                let (distance, limit) = if dab / la <= dba / lb {
-                    (dab, la)
-                } else {
-                    (dba, lb)
-                };
-                out.push(Warning::TooClose {
-                    a: group_names(markers, &groups[a].0),
-                    b: group_names(markers, &groups[b].0),
-                    a_rgb: groups[a].1,
-                    b_rgb: groups[b].1,
-                    distance,
-                    limit,
-                });
+            let same = (0..2).all(|k| {
+                camera_colors[k][a] == camera_colors[0][a]
+                    && camera_colors[k][b] == camera_colors[0][b]
+            });
+            let cameras: &[(Option<Camera>, usize)] = if same {
+                &[(None, 0)]
+            } else {
+                &[(Some(Camera::Left), 0), (Some(Camera::Right), 1)]
+            };
+            for &(camera, k) in cameras {
+                let (ca, cb) = (camera_colors[k][a], camera_colors[k][b]);
+                let (pa, pb) = (params(a), params(b));
+                let dab = distance(&pa.color_model(ca), cb);
+                let dba = distance(&pb.color_model(cb), ca);
+                let (la, lb) = (
+                    pa.region_sigmas * pa.sigma as f64,
+                    pb.region_sigmas * pb.sigma as f64,
+                );
+                if dab < la || dba < lb {
+                    let (distance, limit) = if dab / la <= dba / lb {
+                        (dab, la)
+                    } else {
+                        (dba, lb)
+                    };
+                    out.push(Warning::TooClose {
+                        camera,
+                        a: group_names(markers, &groups[a]),
+                        b: group_names(markers, &groups[b]),
+                        a_rgb: ca,
+                        b_rgb: cb,
+                        distance,
+                        limit,
+                    });
+                }
             }
         }
     }
 
-    // (b) background regions, and markers not seen; groups past the table's capacity are
-    // not scanned (the tracker has the same limit).
+    // (b) background regions, and markers not seen, each view scanned for its camera's
+    // colours; groups past the table's capacity are not scanned (the tracker has the
+    // same limit).
     let scanned = groups.len().min(RegionTable::MAX_GROUPS);
-    let regions: Vec<(&ColorModel, u32)> = (0..scanned)
-        .map(|g| {
-            let p = &markers[groups[g].0[0]].params;
-            (&models[g], models[g].d2_within_sigmas(p.region_sigmas))
-        })
-        .collect();
-    let table = RegionTable::new(&regions);
-    let min_area: Vec<u32> = (0..scanned)
-        .map(|g| markers[groups[g].0[0]].params.min_region_px)
-        .collect();
+    let min_area: Vec<u32> = (0..scanned).map(|g| params(g).min_region_px).collect();
     let wanted = if scanned >= 16 {
         u16::MAX
     } else {
         (1u16 << scanned) - 1
     };
+    // The region table of each camera's colours (built once when both are the same).
+    let mut tables: Vec<(&[[u8; 3]], RegionTable)> = Vec::new();
     for (cam, frame) in views {
+        let rgb = &camera_colors[usize::from(*cam == Camera::Right)][..];
+        let k = match tables.iter().position(|(c, _)| *c == rgb) {
+            Some(k) => k,
+            None => {
+                let models: Vec<ColorModel> = (0..scanned)
+                    .map(|g| params(g).color_model(rgb[g]))
+                    .collect();
+                let regions: Vec<(&ColorModel, u32)> = (0..scanned)
+                    .map(|g| {
+                        (
+                            &models[g],
+                            models[g].d2_within_sigmas(params(g).region_sigmas),
+                        )
+                    })
+                    .collect();
+                tables.push((rgb, RegionTable::new(&regions)));
+                tables.len() - 1
+            }
+        };
+        let table = &tables[k].1;
         let mut scanner = RegionScanner::new(frame.width(), frame.height(), SCAN_STEP);
         let mut blobs: Vec<Blobs> = (0..scanned).map(|_| Blobs::new()).collect();
-        scanner.scan(frame, &table, wanted, &min_area, &mut blobs);
+        scanner.scan(frame, table, wanted, &min_area, &mut blobs);
         // The markers' own regions: by the T-pose layout for the arm model's three pairs,
         // else the largest (what initialisation takes).
         let mut own: Vec<Vec<usize>> = (0..scanned)
-            .map(|g| (0..groups[g].0.len().min(blobs[g].len())).collect())
+            .map(|g| (0..groups[g].len().min(blobs[g].len())).collect())
             .collect();
         if let Some(arm) = arm_layout(markers, &groups[..scanned]) {
             let spots: Vec<Vec<Spot>> = arm
@@ -823,13 +893,13 @@ pub fn check_markers<T: AsRef<[u8]>>(
             }
         }
         for g in 0..scanned {
-            let (members, rgb) = (&groups[g].0, groups[g].1);
+            let members = &groups[g];
             let names = group_names(markers, members);
             if blobs[g].len() < members.len() {
                 out.push(Warning::Missing {
                     camera: *cam,
                     markers: names.clone(),
-                    rgb,
+                    rgb: rgb[g],
                     found: blobs[g].len(),
                     needed: members.len(),
                 });
@@ -849,7 +919,7 @@ pub fn check_markers<T: AsRef<[u8]>>(
                 out.push(Warning::Background {
                     camera: *cam,
                     markers: names.clone(),
-                    rgb,
+                    rgb: rgb[g],
                     u: (b.min_x + b.max_x) as f64 / 2.0,
                     v: (b.min_y + b.max_y) as f64 / 2.0,
                     width: (b.max_x - b.min_x + 1) as u32,
@@ -872,13 +942,13 @@ pub fn check_markers<T: AsRef<[u8]>>(
 
 /// For a config of the arm model in three same-colour pairs (shoulders, elbows, hands),
 /// the groups' indices in inner-to-outer order; `None` otherwise.
-fn arm_layout(markers: &[MarkerConfig], groups: &[(Vec<usize>, [u8; 3])]) -> Option<[usize; 3]> {
+fn arm_layout(markers: &[MarkerConfig], groups: &[Vec<usize>]) -> Option<[usize; 3]> {
     if groups.len() != 3 {
         return None;
     }
     let mut order = [usize::MAX; 3];
     for (k, (l, r)) in ROLES.iter().enumerate() {
-        let g = groups.iter().position(|(m, _)| {
+        let g = groups.iter().position(|m| {
             let mut names: Vec<&str> = m.iter().map(|&i| markers[i].name.as_str()).collect();
             names.sort_unstable();
             let mut want = [*l, *r];
