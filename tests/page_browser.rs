@@ -1,8 +1,10 @@
 //! The live setup page in a real browser: `marker-mocap track --http` serves a replayed
 //! T-pose recording, headless Chromium (driven through chromedriver's WebDriver HTTP API,
 //! by hand: a raw-TCP HTTP client and string-level JSON) loads the page, both views must
-//! update, a click on the left hand at its ground-truth pixel must change the tracker's
-//! colour for that marker, and "Save config" must write the colour with a `.bak` kept.
+//! update, a click on the left hand at its ground-truth pixel in the left view must change
+//! the left tracker's colour for both hands (their same-colour group) and not the right
+//! one's, the marker table must show the status and both cameras' colours, and "Save
+//! config" must write the colour as `color_left` with a `.bak` kept.
 //!
 //! Needs Debian's `chromium` and `chromium-driver` (.ci/run installs them). Without them
 //! the test is skipped with a message, unless `CI` is set: then it fails. x86_64 only (the
@@ -217,6 +219,16 @@ fn marker_json(state: &str, name: &str) -> String {
     state[start..start + 1 + end].to_string()
 }
 
+/// The `"left":{...}` (or right) object of a marker's JSON.
+fn side_json(marker: &str, side: &str) -> String {
+    let pat = format!("\"{side}\":{{");
+    let start = marker
+        .find(&pat)
+        .unwrap_or_else(|| panic!("{side} in {marker}"));
+    let rest = &marker[start..];
+    rest[..rest.find('}').map_or(rest.len(), |e| e + 1)].to_string()
+}
+
 /// chromedriver and a headless Chromium session with its profile in `dir`.
 fn browser(dir: &Path) -> (Reaper, Driver) {
     let port = free_port();
@@ -416,27 +428,51 @@ fn setup_page_in_headless_chromium() {
             (!m.is_empty()).then_some(m)
         },
     );
-    assert!(msg.starts_with("l_hand is now #"), "page says {msg:?}");
-    let clicked = msg.trim_start_matches("l_hand is now ").to_string();
-    // The tracker reports the new colour: its own colour for the marker, as set.
+    // The colour of both hands (one same-colour group), in the left camera.
+    assert!(
+        msg.starts_with("l_hand/r_hand now #") && msg.ends_with(" in the left camera"),
+        "page says {msg:?}"
+    );
+    let clicked = msg["l_hand/r_hand now ".len()..][..7].to_string();
+    // The tracker reports the new colour in the left camera, the right one's as it was.
     let hand_after = wait_for("the tracker's new colour", Duration::from_secs(5), || {
         let m = marker_json(&state(page), "l_hand");
         m.contains("\"edited\":true").then_some(m)
     });
+    let hand_color = |m: &str, side: &str| json_str(&side_json(m, side), "color");
     assert_eq!(
-        json_str(&hand_after, "tracker_color").as_deref(),
+        hand_color(&hand_after, "left").as_deref(),
         Some(clicked.as_str()),
         "{hand_after}"
     );
+    assert_eq!(
+        hand_color(&hand_after, "right"),
+        hand_color(&hand_before, "right"),
+        "{hand_after}"
+    );
+    // The table shows the marker's status and both cameras' colours.
+    let row = driver.script(
+        "const tr = document.querySelector('#markers tbody tr[data-marker=\"l_hand\"]'); \
+         return [...tr.children].map(td => td.textContent).join('|');",
+    );
+    let cells: Vec<&str> = row.split('|').collect();
+    assert_eq!(cells.len(), 7, "{row}");
+    assert!(
+        ["tracked", "one-view", "lost", "searching"].contains(&cells[1])
+            || cells[1].starts_with("rejected:"),
+        "{row}"
+    );
+    assert!(cells[2].starts_with(&format!(" {clicked}")), "{row}");
     // The sample is the hand's blue, not the background.
     let parse = |h: &str| {
         let v = u32::from_str_radix(h.trim_start_matches('#'), 16).unwrap();
         [(v >> 16) as i32, ((v >> 8) & 255) as i32, (v & 255) as i32]
     };
     let set = parse(&json_str(&hand_before, "color").unwrap());
-    let got = parse(&clicked);
-    let d: i32 = set.iter().zip(&got).map(|(a, b)| (a - b).abs()).sum();
+    let sampled = parse(&clicked);
+    let d: i32 = set.iter().zip(&sampled).map(|(a, b)| (a - b).abs()).sum();
     assert!(d < 60, "sampled {clicked}, configured {set:?}");
+    let got = sampled.map(|c| c as u8);
 
     // Save: the config gets the colour, the previous file is kept as .bak.
     driver.script("document.getElementById('save').click(); return '';");
@@ -445,7 +481,20 @@ fn setup_page_in_headless_chromium() {
         m.starts_with("saved").then_some(())
     });
     let saved = std::fs::read_to_string(&config).unwrap();
-    assert!(saved.contains(&clicked), "{saved}");
+    assert!(
+        saved.contains(&format!("color_left = \"{clicked}\"")),
+        "{saved}"
+    );
+    let loaded = marker_mocap::config::Config::load(&config).unwrap();
+    let before = marker_mocap::config::Config::parse(&config, &original).unwrap();
+    for (m, old) in loaded.markers.iter().zip(&before.markers) {
+        if m.name.ends_with("_hand") {
+            assert_eq!(m.color_in(false), got, "{}", m.name);
+        } else {
+            assert_eq!(m.color_in(false), old.color, "{}", m.name);
+        }
+        assert_eq!(m.color_in(true), old.color, "{}", m.name);
+    }
     let bak = std::fs::read_to_string(config.with_extension("toml.bak")).unwrap();
     assert_eq!(bak, original);
 
@@ -454,7 +503,7 @@ fn setup_page_in_headless_chromium() {
 }
 
 /// Markup in what the page shows stays text: the page, served as the program serves it,
-/// gets a state whose marker name, colour, view state and joint name are HTML with script
+/// gets a state whose marker name, status, colour, view state and joint name are HTML with script
 /// in it. None of it may become an element or run (the page once built its tables with
 /// innerHTML: the name's `onerror` retitled the page).
 #[test]
@@ -466,8 +515,9 @@ fn markup_in_the_state_is_shown_as_text() {
     const XSS: &str = "<img src=x onerror=\\\"document.title='pwned'\\\">";
     let state = format!(
         "{{\"frame\":1,\"packets\":0,\"saves\":0,\"ended\":false,\"markers\":[{{\"name\":\"{XSS}\",\
-         \"color\":\"#ff0000\",\"tracker_color\":\"{XSS}\",\"edited\":false,\
-         \"left\":{{\"state\":\"{XSS}\",\"u\":1,\"v\":2}},\"right\":{{\"state\":\"lost\"}},\
+         \"status\":\"{XSS}\",\"color\":\"#ff0000\",\"edited\":false,\
+         \"left\":{{\"state\":\"{XSS}\",\"color\":\"{XSS}\",\"u\":1,\"v\":2}},\
+         \"right\":{{\"state\":\"lost\",\"color\":\"#00ff00\"}},\
          \"world\":null}}],\"angles\":{{\"{XSS}\":1.0}}}}"
     );
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
@@ -519,12 +569,14 @@ fn markup_in_the_state_is_shown_as_text() {
          const imgs = document.querySelectorAll('#markers img, #angles img, #marker img'); \
          return [document.title, imgs.length, \
            document.querySelector('#markers tbody td').textContent === want, \
+           document.querySelectorAll('#markers tbody td')[1].textContent === want, \
+           document.querySelectorAll('#markers tbody td')[2].textContent.startsWith(' ' + want), \
            document.querySelector('#angles tbody td').textContent === want, \
            document.querySelector('#marker').options[1].textContent === want].join('|');",
         js_string(&name)
     ));
     assert_eq!(
-        report, "marker-mocap setup|0|true|true|true",
+        report, "marker-mocap setup|0|true|true|true|true|true",
         "markup in the state became elements or ran"
     );
 }

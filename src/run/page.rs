@@ -33,10 +33,17 @@
 //!   is requested and only once per new frame.
 //! - Commands from the page (`/color`, `/save`) go through a bounded queue
 //!   ([`COMMAND_QUEUE`] deep) that [`PageTap::frame`] drains with `try_recv`, so colour
-//!   changes ([`crate::pipeline::Pipeline::set_color`], a table rebuild of a few ms to tens
-//!   of ms) happen between frames in the tracking thread. A click samples the 5x5 median
-//!   colour ([`crate::teach::sample_at`]) of the current raw frame (without the overlay)
-//!   at the clicked pixel.
+//!   changes ([`crate::pipeline::Pipeline::set_color_in`], a table rebuild of a few ms to
+//!   tens of ms) happen between frames in the tracking thread. A click samples the 5x5
+//!   median colour ([`crate::teach::sample_at`]) of the current raw frame (without the
+//!   overlay) at the clicked pixel, and sets it as the colour of the marker's whole
+//!   same-colour group in the camera clicked, the other camera keeping its own; a colour
+//!   that would group the markers differently in the two cameras is refused (409, with a
+//!   message naming the markers). *Save* writes `color_left` / `color_right` for a
+//!   marker whose cameras' colours differ, `color` alone where they agree.
+//! - The state JSON gives each marker's status ([`crate::assoc::Status::label`]: tracked,
+//!   one-view, lost, searching, rejected:REASON), its saved `color` and, per camera, the
+//!   tracker's state, colour and position.
 
 use std::fmt::Write as _;
 use std::io::{Read, Write};
@@ -48,11 +55,14 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::config::{hex_color, write_colors_atomically, write_markers_atomically, MarkerConfig};
+use crate::assoc::Status;
+use crate::config::{
+    check_groups, hex_color, write_colors_atomically, write_markers_atomically, MarkerConfig,
+};
 use crate::frame::{frame_len, YuyvFrame};
 use crate::overlay::image::{rgb_len, yuyv_to_rgb};
 use crate::overlay::Overlay;
-use crate::pipeline::Pipeline;
+use crate::pipeline::{Cameras, ColorChangeError, Pipeline};
 use crate::pose::JOINT_NAMES;
 use crate::track::MarkerState;
 
@@ -160,6 +170,13 @@ impl Side {
         match self {
             Side::Left => 0,
             Side::Right => 1,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Side::Left => "left",
+            Side::Right => "right",
         }
     }
 }
@@ -331,7 +348,7 @@ pub fn start(
     Ok(PageTap {
         shared,
         commands: rx,
-        overlay: Overlay::new(markers),
+        overlays: overlays(markers),
         markers: markers.to_vec(),
         original: markers.to_vec(),
         edited: vec![false; markers.len()],
@@ -347,7 +364,8 @@ pub fn start(
 pub struct PageTap {
     shared: Arc<Shared>,
     commands: Receiver<Command>,
-    overlay: Overlay,
+    /// Each camera's overlay, its labels in that camera's colours.
+    overlays: [Overlay; 2],
     /// The markers with the colours set from the page.
     markers: Vec<MarkerConfig>,
     /// The markers as the run started (what a colours file is checked against).
@@ -401,8 +419,7 @@ impl PageTap {
             for (k, side) in ["left", "right"].into_iter().enumerate() {
                 let mut caption = heapless::String::<40>::new();
                 let _ = write!(caption, "{side}  frame {}", counts.frame);
-                ok &= self
-                    .overlay
+                ok &= self.overlays[k]
                     .annotate_verdicts(
                         trackers[k],
                         &pipeline.output().markers,
@@ -465,23 +482,7 @@ impl PageTap {
                     Some((pipeline, frames)) => {
                         match crate::teach::sample_at(frames[side.index()], u, v) {
                             None => Err(format!("({u}, {v}) is outside the view")),
-                            Some(rgb) => match pipeline.set_color(marker, rgb) {
-                                Ok(()) => {
-                                    if let Some(m) = self.markers.get_mut(marker) {
-                                        m.color = rgb;
-                                    }
-                                    if let Some(e) = self.edited.get_mut(marker) {
-                                        *e = true;
-                                    }
-                                    self.overlay = Overlay::new(&self.markers);
-                                    Ok(format!(
-                                        "{{\"marker\":\"{}\",\"color\":\"{}\"}}",
-                                        json_escape(&self.markers[marker].name),
-                                        hex_color(rgb)
-                                    ))
-                                }
-                                Err(e) => Err(e.to_string()),
-                            },
+                            Some(rgb) => self.set_color(pipeline, marker, side, rgb),
                         }
                     }
                 };
@@ -524,6 +525,88 @@ impl PageTap {
         }
     }
 
+    /// Sets `rgb` as marker `i`'s group's colour in camera `side` (see the module docs);
+    /// the answer is the reply's JSON or the refusal's message.
+    fn set_color(
+        &mut self,
+        pipeline: &mut Pipeline,
+        i: usize,
+        side: Side,
+        rgb: [u8; 3],
+    ) -> Result<String, String> {
+        let (cameras, tracker) = match side {
+            Side::Left => (Cameras::Left, pipeline.left()),
+            Side::Right => (Cameras::Right, pipeline.right()),
+        };
+        let group = group_names(&self.markers, |j| {
+            tracker.group_of(j) == tracker.group_of(i)
+        });
+        match pipeline.set_color_in(i, cameras, rgb) {
+            Ok(()) => {
+                self.take_colors(pipeline);
+                Ok(format!(
+                    "{{\"marker\":\"{}\",\"camera\":\"{}\",\"group\":\"{}\",\"color\":\"{}\"}}",
+                    json_escape(&self.markers[i].name),
+                    side.name(),
+                    json_escape(&group),
+                    hex_color(rgb)
+                ))
+            }
+            Err(e @ ColorChangeError::Grouping { .. }) => {
+                let tracker = match side {
+                    Side::Left => pipeline.left(),
+                    Side::Right => pipeline.right(),
+                };
+                let others = group_names(&self.markers, |j| tracker.color(j) == Some(rgb));
+                if others.is_empty() {
+                    return Err(e.to_string());
+                }
+                Err(format!(
+                    "{} in the {} camera is the colour of {others} there, but not in the other \
+                     camera; same-colour markers must share their colour in both cameras, so \
+                     {group} keeps its colour (click nearer the middle of the marker)",
+                    hex_color(rgb),
+                    side.name()
+                ))
+            }
+            Err(e) => Err(e.to_string()),
+        }
+    }
+
+    /// Takes the trackers' colours into the markers after a change, marking the markers
+    /// whose colours changed as edited: one `color` where both cameras now agree, else
+    /// `color_left` / `color_right` with `color` kept (also where one colour would make
+    /// `color` that of another group: the groups stay the groups of `color`).
+    fn take_colors(&mut self, pipeline: &Pipeline) {
+        let before = self.markers.clone();
+        let mut joined = Vec::new();
+        for (i, m) in self.markers.iter_mut().enumerate() {
+            let (Some(l), Some(r)) = (pipeline.left().color(i), pipeline.right().color(i)) else {
+                continue;
+            };
+            if (m.color_in(false), m.color_in(true)) == (l, r) {
+                continue;
+            }
+            if let Some(e) = self.edited.get_mut(i) {
+                *e = true;
+            }
+            if l == r {
+                (m.color, m.color_left, m.color_right) = (l, None, None);
+                joined.push(i);
+            } else {
+                (m.color_left, m.color_right) = (Some(l), Some(r));
+            }
+        }
+        if check_groups(&self.markers, &|i| format!("marker[{i}]")).is_err() {
+            for i in joined {
+                let m = &mut self.markers[i];
+                (m.color, m.color_left, m.color_right) =
+                    (before[i].color, Some(m.color), Some(m.color));
+            }
+        }
+        self.overlays = overlays(&self.markers);
+    }
+
     /// Rewrites the state JSON (into its preallocated string) if the server is not
     /// reading it. Allocates nothing: names are escaped and colours formatted straight
     /// into the string.
@@ -554,18 +637,18 @@ impl PageTap {
             if i > 0 {
                 s.push(',');
             }
+            let result = out.markers.get(i);
             s.push_str("{\"name\":");
             push_json_str(s, &m.name);
-            s.push_str(",\"color\":\"");
+            s.push_str(",\"status\":\"");
+            s.push_str(result.map_or(Status::Searching, |r| r.status).label());
+            s.push_str("\",\"color\":\"");
             push_hex_color(s, m.color);
-            s.push_str("\",\"tracker_color\":\"");
-            push_hex_color(s, trackers[0].color(i).unwrap_or(m.color));
             let _ = write!(
                 s,
                 "\",\"edited\":{}",
                 self.edited.get(i).copied().unwrap_or(false)
             );
-            let result = out.markers.get(i);
             for (k, side) in ["left", "right"].into_iter().enumerate() {
                 let view = result.map(|r| if k == 0 { &r.left } else { &r.right });
                 let state = match view.map(|v| v.state) {
@@ -573,7 +656,9 @@ impl PageTap {
                     Some(MarkerState::Lost) => "lost",
                     Some(MarkerState::Searching) | None => "searching",
                 };
-                let _ = write!(s, ",\"{side}\":{{\"state\":\"{state}\"");
+                let _ = write!(s, ",\"{side}\":{{\"state\":\"{state}\",\"color\":\"");
+                push_hex_color(s, trackers[k].color(i).unwrap_or(m.color_in(k == 1)));
+                s.push('"');
                 if let Some(p) = view.and_then(|v| v.position) {
                     let _ = write!(s, ",\"u\":{:.1},\"v\":{:.1}", p.u(), p.v());
                 }
@@ -603,6 +688,29 @@ impl PageTap {
         }
         s.push_str("}}");
     }
+}
+
+/// The two cameras' overlays of `markers`, each labelling a marker in its colour there.
+fn overlays(markers: &[MarkerConfig]) -> [Overlay; 2] {
+    [false, true].map(|right| {
+        let seen: Vec<MarkerConfig> = markers
+            .iter()
+            .map(|m| MarkerConfig {
+                color: m.color_in(right),
+                ..m.clone()
+            })
+            .collect();
+        Overlay::new(&seen)
+    })
+}
+
+/// The names of the markers `pick` takes, `a/b/c`.
+fn group_names(markers: &[MarkerConfig], pick: impl Fn(usize) -> bool) -> String {
+    let names: Vec<&str> = (0..markers.len())
+        .filter(|&j| pick(j))
+        .map(|j| markers[j].name.as_str())
+        .collect();
+    names.join("/")
 }
 
 impl Drop for PageTap {
@@ -1496,6 +1604,201 @@ mod tests {
         eprintln!(
             "page tap per frame at {w}x{h}: {idle:?} without a viewer, {watched:?} with one \
              (overlay of both views + state); server side, one view to JPEG: {jpeg:?}"
+        );
+        drop(tap);
+    }
+
+    /// A click in the right view sets the colour of the clicked marker's group in the
+    /// right camera only; Save writes it as `color_right`; a colour that would join two
+    /// groups in one camera is refused with a message naming them; the state gives each
+    /// marker's status and both cameras' colours. Raw HTTP against the running server,
+    /// the test thread playing the tracking loop.
+    #[test]
+    fn a_click_sets_that_cameras_colour_and_save_writes_it() {
+        let tmp = tempfile::Builder::new()
+            .prefix("mm-page-camera-colour-")
+            .tempdir()
+            .unwrap();
+        let spec = crate::scene::preset("tpose")
+            .unwrap()
+            .with_size(160, 120)
+            .with_frames(1);
+        let path = crate::scene::write_recording(&spec, tmp.path()).unwrap();
+        let original = std::fs::read_to_string(&path).unwrap();
+        let config = crate::config::Config::load(&path).unwrap();
+        let cal = crate::stereo::StereoCalibration::load(&config.calibration_file).unwrap();
+        let mut pipeline = Pipeline::new(&config, cal, 1);
+        let (w, h) = (spec.width, spec.height);
+        let (mut left, mut right) = (vec![0u8; frame_len(w, h)], vec![0u8; frame_len(w, h)]);
+        let mut renderer = crate::scene::Renderer::new(&spec);
+        renderer.render(0, &mut left, &mut right);
+        let (l, r) = (
+            YuyvFrame::new_checked(&left[..], w, h).unwrap(),
+            YuyvFrame::new_checked(&right[..], w, h).unwrap(),
+        );
+        let mut tap = start(
+            &PageOptions::new("127.0.0.1:0".parse().unwrap()),
+            &config.markers,
+            [(w, h); 2],
+            SaveTarget::Config(path.clone()),
+            &mut std::io::sink(),
+        )
+        .unwrap();
+        let a = tap.addr();
+        let mut n = 0u64;
+        // One frame through the pipeline and the tap.
+        macro_rules! step {
+            () => {{
+                let meta = crate::frame::FrameMeta {
+                    seq: n,
+                    t_us: n * 33_333,
+                };
+                pipeline.step(meta, &l, &r);
+                let counts = RunCounts {
+                    frame: n,
+                    packets: 0,
+                };
+                tap.frame(&mut pipeline, &l, &r, counts);
+                n += 1;
+            }};
+        }
+        // Runs frames until the request (sent on its own thread) is answered.
+        macro_rules! ask {
+            ($req:expr) => {{
+                let req: String = $req;
+                let h = std::thread::spawn(move || raw(a, req.as_bytes()));
+                while !h.is_finished() {
+                    step!();
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                h.join().unwrap()
+            }};
+        }
+        let post = |path: &str, body: &str| {
+            format!(
+                "POST {path} HTTP/1.1\r\nContent-Length: {}\r\n\r\n{body}",
+                body.len()
+            )
+        };
+        let truth = renderer.truth(0);
+        let at = |name: &str| {
+            let t = truth.iter().find(|t| t.name == name).unwrap();
+            (t.right.x.floor(), t.right.y.floor())
+        };
+        let idx = |name: &str| config.markers.iter().position(|m| m.name == name).unwrap();
+        let (hand, r_hand, elbow) = (idx("l_hand"), idx("r_hand"), idx("l_elbow"));
+        let (u, v) = at("r_hand");
+        let sampled = crate::teach::sample_at(&r, u as i32, v as i32).unwrap();
+        assert_ne!(sampled, config.markers[hand].color);
+        let reply = ask!(post(
+            "/color",
+            &format!("marker=r_hand&camera=right&u={u}&v={v}")
+        ));
+        assert_eq!(status(&reply), "200", "{reply}");
+        let want = format!(
+            "{{\"marker\":\"r_hand\",\"camera\":\"right\",\"group\":\"l_hand/r_hand\",\
+             \"color\":\"{}\"}}",
+            hex_color(sampled)
+        );
+        assert!(reply.ends_with(&want), "{reply}");
+        // Both hands, right camera only.
+        for i in [hand, r_hand] {
+            assert_eq!(pipeline.right().color(i), Some(sampled));
+            assert_eq!(pipeline.left().color(i), Some(config.markers[i].color));
+        }
+        assert_eq!(
+            pipeline.right().color(elbow),
+            Some(config.markers[elbow].color)
+        );
+
+        // The state: each marker's status label, and its colour in each camera.
+        // (Of the frame just through: the state is written with it.)
+        step!();
+        let state = raw(a, b"GET /state.json HTTP/1.1\r\n\r\n");
+        let body = &state[state.find("\r\n\r\n").unwrap() + 4..];
+        // The T-pose has been found by now: not every status is the initial one.
+        assert!(body.contains("\"status\":\"tracked\""), "{body}");
+        for (i, m) in config.markers.iter().enumerate() {
+            let label = pipeline.output().markers[i].status.label();
+            let right = if i == hand || i == r_hand {
+                sampled
+            } else {
+                m.color
+            };
+            let want = format!(
+                "{{\"name\":\"{}\",\"status\":\"{label}\",\"color\":\"{}\",\"edited\":{},\
+                 \"left\":{{\"state\":",
+                m.name,
+                hex_color(m.color),
+                i == hand || i == r_hand
+            );
+            assert!(body.contains(&want), "{want} in {body}");
+            let from = body.find(&want).unwrap();
+            let rest = &body[from..];
+            let right_at = rest.find("\"right\":{").unwrap();
+            assert!(
+                rest[..right_at].contains(&format!("\"color\":\"{}\"", hex_color(m.color))),
+                "{rest}"
+            );
+            assert!(
+                rest[right_at..].starts_with(&format!(
+                    "\"right\":{{\"state\":\"{}\",\"color\":\"{}\"",
+                    match pipeline.output().markers[i].right.state {
+                        MarkerState::Tracked => "tracked",
+                        MarkerState::Lost => "lost",
+                        MarkerState::Searching => "searching",
+                    },
+                    hex_color(right)
+                )),
+                "{rest}"
+            );
+        }
+
+        // The elbows' right colour sampled, then offered to the hands in the right camera:
+        // that would make hands and elbows one group there only. Refused, named, undone.
+        let (u, v) = at("l_elbow");
+        let reply = ask!(post(
+            "/color",
+            &format!("marker=l_elbow&camera=right&u={u}&v={v}"),
+        ));
+        assert_eq!(status(&reply), "200", "{reply}");
+        let elbow_right = pipeline.right().color(elbow).unwrap();
+        let reply = ask!(post(
+            "/color",
+            &format!("marker=l_hand&camera=right&u={u}&v={v}")
+        ));
+        assert_eq!(status(&reply), "409", "{reply}");
+        assert!(
+            reply.contains(&format!(
+                "{} in the right camera is the colour of l_elbow/r_elbow there, but not in the \
+                 other camera",
+                hex_color(elbow_right)
+            )) && reply.contains("l_hand/r_hand keeps its colour"),
+            "{reply}"
+        );
+        assert_eq!(pipeline.right().color(hand), Some(sampled));
+
+        // Save: the per-camera colours as color_right, the rest of the file as it was.
+        let reply = ask!(post("/save", ""));
+        assert_eq!(status(&reply), "200", "{reply}");
+        let saved = crate::config::Config::load(&path).unwrap();
+        for (i, m) in saved.markers.iter().enumerate() {
+            let old = &config.markers[i];
+            assert_eq!(m.color, old.color, "{}", m.name);
+            assert_eq!(m.color_in(false), old.color, "{}", m.name);
+            let want = match i {
+                i if i == hand || i == r_hand => sampled,
+                _ if m.name.ends_with("elbow") => elbow_right,
+                _ => old.color,
+            };
+            assert_eq!(m.color_in(true), want, "{}", m.name);
+        }
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.matches("color_right = ").count(), 4, "{text}");
+        assert_eq!(text.matches("color_left = ").count(), 4, "{text}");
+        assert_eq!(
+            std::fs::read_to_string(path.with_extension("toml.bak")).unwrap(),
+            original
         );
         drop(tap);
     }
