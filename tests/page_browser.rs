@@ -450,11 +450,15 @@ fn setup_page_in_headless_chromium() {
         hand_color(&hand_before, "right"),
         "{hand_after}"
     );
-    // The table shows the marker's status and both cameras' colours.
-    let row = driver.script(
-        "const tr = document.querySelector('#markers tbody tr[data-marker=\"l_hand\"]'); \
-         return [...tr.children].map(td => td.textContent).join('|');",
-    );
+    // The table shows the marker's status and both cameras' colours, the left one
+    // marked edited (once the page has polled the new state).
+    let row = wait_for("the table's edited colour", Duration::from_secs(5), || {
+        let row = driver.script(
+            "const tr = document.querySelector('#markers tbody tr[data-marker=\"l_hand\"]'); \
+             return [...tr.children].map(td => td.textContent).join('|');",
+        );
+        row.contains("(edited)").then_some(row)
+    });
     let cells: Vec<&str> = row.split('|').collect();
     assert_eq!(cells.len(), 7, "{row}");
     assert!(
@@ -462,7 +466,9 @@ fn setup_page_in_headless_chromium() {
             || cells[1].starts_with("rejected:"),
         "{row}"
     );
-    assert!(cells[2].starts_with(&format!(" {clicked}")), "{row}");
+    assert_eq!(cells[2], format!(" {clicked} (edited)"), "{row}");
+    let right_before = hand_color(&hand_before, "right").unwrap();
+    assert_eq!(cells[4], format!(" {right_before}"), "{row}");
     // The sample is the hand's blue, not the background.
     let parse = |h: &str| {
         let v = u32::from_str_radix(h.trim_start_matches('#'), 16).unwrap();

@@ -42,8 +42,10 @@
 //!   message naming the markers). *Save* writes `color_left` / `color_right` for a
 //!   marker whose cameras' colours differ, `color` alone where they agree.
 //! - The state JSON gives each marker's status ([`crate::assoc::Status::label`]: tracked,
-//!   one-view, lost, searching, rejected:REASON), its saved `color` and, per camera, the
-//!   tracker's state, colour and position.
+//!   one-view, lost, searching, rejected:REASON), its common `color` as *Save* would
+//!   write it, `edited` (set from the page since the run started) and, per camera, the
+//!   tracker's state, its colour there, whether that differs from the run's start
+//!   (`edited`) and its position.
 
 use std::fmt::Write as _;
 use std::io::{Read, Write};
@@ -573,36 +575,20 @@ impl PageTap {
         }
     }
 
-    /// Takes the trackers' colours into the markers after a change, marking the markers
-    /// whose colours changed as edited: one `color` where both cameras now agree, else
-    /// `color_left` / `color_right` with `color` kept (also where one colour would make
-    /// `color` that of another group: the groups stay the groups of `color`).
+    /// Takes the trackers' colours into the markers after a change ([`take_colors`]),
+    /// marking the markers whose colours changed as edited, and relabels the overlays.
     fn take_colors(&mut self, pipeline: &Pipeline) {
-        let before = self.markers.clone();
-        let mut joined = Vec::new();
-        for (i, m) in self.markers.iter_mut().enumerate() {
-            let (Some(l), Some(r)) = (pipeline.left().color(i), pipeline.right().color(i)) else {
-                continue;
-            };
-            if (m.color_in(false), m.color_in(true)) == (l, r) {
-                continue;
-            }
-            if let Some(e) = self.edited.get_mut(i) {
-                *e = true;
-            }
-            if l == r {
-                (m.color, m.color_left, m.color_right) = (l, None, None);
-                joined.push(i);
-            } else {
-                (m.color_left, m.color_right) = (Some(l), Some(r));
-            }
-        }
-        if check_groups(&self.markers, &|i| format!("marker[{i}]")).is_err() {
-            for i in joined {
-                let m = &mut self.markers[i];
-                (m.color, m.color_left, m.color_right) =
-                    (before[i].color, Some(m.color), Some(m.color));
-            }
+        let seen: Vec<[[u8; 3]; 2]> = (self.markers.iter().enumerate())
+            .map(|(i, m)| {
+                [
+                    pipeline.left().color(i).unwrap_or(m.color_in(false)),
+                    pipeline.right().color(i).unwrap_or(m.color_in(true)),
+                ]
+            })
+            .collect();
+        let changed = take_colors(&mut self.markers, &seen);
+        for (e, c) in self.edited.iter_mut().zip(changed) {
+            *e |= c;
         }
         self.overlays = overlays(&self.markers);
     }
@@ -657,8 +643,13 @@ impl PageTap {
                     Some(MarkerState::Searching) | None => "searching",
                 };
                 let _ = write!(s, ",\"{side}\":{{\"state\":\"{state}\",\"color\":\"");
-                push_hex_color(s, trackers[k].color(i).unwrap_or(m.color_in(k == 1)));
-                s.push('"');
+                let color = trackers[k].color(i).unwrap_or(m.color_in(k == 1));
+                push_hex_color(s, color);
+                let edited = self
+                    .original
+                    .get(i)
+                    .is_some_and(|o| o.color_in(k == 1) != color);
+                let _ = write!(s, "\",\"edited\":{edited}");
                 if let Some(p) = view.and_then(|v| v.position) {
                     let _ = write!(s, ",\"u\":{:.1},\"v\":{:.1}", p.u(), p.v());
                 }
@@ -688,6 +679,39 @@ impl PageTap {
         }
         s.push_str("}}");
     }
+}
+
+/// Takes each camera's colours (`seen[i]`: marker `i`'s left and right colour, as the
+/// trackers have them) into `markers` and says which markers changed: a marker whose
+/// cameras now agree gets that one `color` (and no `color_left` / `color_right`); one whose
+/// cameras differ gets both per-camera colours, its `color` kept. Where a joined `color`
+/// would be that of another group (which [`check_groups`] refuses: the groups of `color`
+/// must be the cameras' groups), the joined markers keep their `color` and get the
+/// colour as both per-camera colours instead.
+fn take_colors(markers: &mut [MarkerConfig], seen: &[[[u8; 3]; 2]]) -> Vec<bool> {
+    let before = markers.to_vec();
+    let mut changed = vec![false; markers.len()];
+    let mut joined = Vec::new();
+    for (i, (m, &[l, r])) in markers.iter_mut().zip(seen).enumerate() {
+        if (m.color_in(false), m.color_in(true)) == (l, r) {
+            continue;
+        }
+        changed[i] = true;
+        if l == r {
+            (m.color, m.color_left, m.color_right) = (l, None, None);
+            joined.push(i);
+        } else {
+            (m.color_left, m.color_right) = (Some(l), Some(r));
+        }
+    }
+    if check_groups(markers, &|i| format!("marker[{i}]")).is_err() {
+        for i in joined {
+            let m = &mut markers[i];
+            (m.color, m.color_left, m.color_right) =
+                (before[i].color, Some(m.color), Some(m.color));
+        }
+    }
+    changed
 }
 
 /// The two cameras' overlays of `markers`, each labelling a marker in its colour there.
@@ -1737,18 +1761,22 @@ mod tests {
             let rest = &body[from..];
             let right_at = rest.find("\"right\":{").unwrap();
             assert!(
-                rest[..right_at].contains(&format!("\"color\":\"{}\"", hex_color(m.color))),
+                rest[..right_at].contains(&format!(
+                    "\"color\":\"{}\",\"edited\":false",
+                    hex_color(m.color)
+                )),
                 "{rest}"
             );
             assert!(
                 rest[right_at..].starts_with(&format!(
-                    "\"right\":{{\"state\":\"{}\",\"color\":\"{}\"",
+                    "\"right\":{{\"state\":\"{}\",\"color\":\"{}\",\"edited\":{}",
                     match pipeline.output().markers[i].right.state {
                         MarkerState::Tracked => "tracked",
                         MarkerState::Lost => "lost",
                         MarkerState::Searching => "searching",
                     },
-                    hex_color(right)
+                    hex_color(right),
+                    i == hand || i == r_hand
                 )),
                 "{rest}"
             );
@@ -1801,6 +1829,74 @@ mod tests {
             original
         );
         drop(tap);
+    }
+
+    /// What Save writes after colour changes: per-camera colours where the cameras differ,
+    /// one `color` where they agree again, and never a `color` that would join two groups.
+    #[test]
+    fn take_colors_keeps_color_for_the_groups() {
+        let p = crate::track::params::MarkerParams::default();
+        let (red, blue, pink, navy) = ([200, 40, 60], [40, 90, 210], [220, 60, 90], [30, 60, 150]);
+        let start = vec![
+            MarkerConfig::new("l_hand", blue, p),
+            MarkerConfig::new("r_hand", blue, p),
+            MarkerConfig::new("l_shoulder", red, p),
+        ];
+        let mut m = start.clone();
+        // Nothing changed: nothing marked, nothing touched.
+        let same = [[blue, blue], [blue, blue], [red, red]];
+        assert_eq!(take_colors(&mut m, &same), [false, false, false]);
+        assert!(m
+            .iter()
+            .all(|m| m.color_left.is_none() && m.color_right.is_none()));
+        // The hands' group in the left camera: both per-camera colours, `color` kept.
+        let left = [[navy, blue], [navy, blue], [red, red]];
+        assert_eq!(take_colors(&mut m, &left), [true, true, false]);
+        for h in &m[..2] {
+            assert_eq!(
+                (h.color, h.color_left, h.color_right),
+                (blue, Some(navy), Some(blue))
+            );
+        }
+        assert_eq!((m[2].color_left, m[2].color_right), (None, None));
+        // Then the right camera to the same: the cameras agree, one `color` again.
+        let both = [[navy, navy], [navy, navy], [red, red]];
+        assert_eq!(take_colors(&mut m, &both), [true, true, false]);
+        for h in &m[..2] {
+            assert_eq!((h.color, h.color_left, h.color_right), (navy, None, None));
+        }
+        assert!(check_groups(&m, &|i| format!("marker[{i}]")).is_ok());
+        // The shoulder seen as pink in the left camera, then crimson in the right: its
+        // `color` stays red. The hands then agreeing on red, the shoulder's `color`:
+        // joining them as `color` would group them with the shoulder, so the hands keep
+        // `color` and get red as both per-camera colours.
+        let crimson = [180, 20, 40];
+        let mut m = start.clone();
+        let pink_left = [[blue, blue], [blue, blue], [pink, red]];
+        assert_eq!(take_colors(&mut m, &pink_left), [false, false, true]);
+        let crimson_right = [[blue, blue], [blue, blue], [pink, crimson]];
+        assert_eq!(take_colors(&mut m, &crimson_right), [false, false, true]);
+        assert_eq!(
+            (m[2].color, m[2].color_left, m[2].color_right),
+            (red, Some(pink), Some(crimson))
+        );
+        let hands_red = [[red, red], [red, red], [pink, crimson]];
+        assert_eq!(take_colors(&mut m, &hands_red), [true, true, false]);
+        for h in &m[..2] {
+            assert_eq!(
+                (h.color, h.color_left, h.color_right),
+                (blue, Some(red), Some(red))
+            );
+        }
+        assert!(check_groups(&m, &|i| format!("marker[{i}]")).is_ok());
+        for (i, c) in hands_red.iter().enumerate() {
+            assert_eq!(
+                [m[i].color_in(false), m[i].color_in(true)],
+                *c,
+                "{}",
+                m[i].name
+            );
+        }
     }
 
     #[test]
