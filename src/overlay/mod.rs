@@ -92,21 +92,32 @@ fn pixel(p: track::Point) -> Point {
 }
 
 impl Overlay {
-    /// Looks for `markers` (config order, as the trackers hold them). Markers of the same
-    /// colour form a group, as in the tracker.
+    /// Looks for `markers` (config order, as the trackers hold them), labelled in their
+    /// common `color`. Markers of the same colour form a group, as in the tracker.
     pub fn new(markers: &[MarkerConfig]) -> Overlay {
+        Overlay::with_colors(markers, |m| m.color)
+    }
+
+    /// As [`Overlay::new`], for the left (`right == false`) or right camera: each marker
+    /// labelled in its colour there ([`MarkerConfig::color_in`]).
+    pub fn for_camera(markers: &[MarkerConfig], right: bool) -> Overlay {
+        Overlay::with_colors(markers, |m| m.color_in(right))
+    }
+
+    fn with_colors(markers: &[MarkerConfig], color: impl Fn(&MarkerConfig) -> [u8; 3]) -> Overlay {
         let mut colors: Vec<[u8; 3]> = Vec::new();
         let markers = markers
             .iter()
             .map(|m| {
-                let group = match colors.iter().position(|c| *c == m.color) {
+                let c = color(m);
+                let group = match colors.iter().position(|k| *k == c) {
                     Some(g) => g,
                     None => {
-                        colors.push(m.color);
+                        colors.push(c);
                         colors.len() - 1
                     }
                 };
-                let [r, g, b] = m.color;
+                let [r, g, b] = c;
                 MarkerLook {
                     name: m.name.clone(),
                     group,
@@ -377,6 +388,32 @@ mod tests {
             }
         }
         out
+    }
+
+    /// Each camera's overlay labels a marker in its colour there, the groups those of
+    /// `color` (a config's colours group the markers alike in both cameras).
+    #[test]
+    fn each_camera_labels_in_its_own_colour() {
+        let (pink, blue) = ([220, 60, 90], [40, 90, 210]);
+        let mut ms = [marker("a"), marker("b"), marker("c")];
+        ms[0].color_right = Some(pink);
+        ms[1].color_right = Some(pink);
+        ms[2].color = blue;
+        let rgb = |c: [u8; 3]| Rgb888::new(c[0], c[1], c[2]);
+        let looks = |o: &Overlay| {
+            (o.markers.iter())
+                .map(|l| (l.color, l.group))
+                .collect::<Vec<_>>()
+        };
+        let (left, right) = (
+            Overlay::for_camera(&ms, false),
+            Overlay::for_camera(&ms, true),
+        );
+        assert_eq!(looks(&left), [(rgb(RED), 0), (rgb(RED), 0), (rgb(blue), 1)]);
+        assert_eq!(
+            looks(&right),
+            [(rgb(pink), 0), (rgb(pink), 0), (rgb(blue), 1)]
+        );
     }
 
     #[test]

@@ -716,16 +716,7 @@ fn take_colors(markers: &mut [MarkerConfig], seen: &[[[u8; 3]; 2]]) -> Vec<bool>
 
 /// The two cameras' overlays of `markers`, each labelling a marker in its colour there.
 fn overlays(markers: &[MarkerConfig]) -> [Overlay; 2] {
-    [false, true].map(|right| {
-        let seen: Vec<MarkerConfig> = markers
-            .iter()
-            .map(|m| MarkerConfig {
-                color: m.color_in(right),
-                ..m.clone()
-            })
-            .collect();
-        Overlay::new(&seen)
-    })
+    [false, true].map(|right| Overlay::for_camera(markers, right))
 }
 
 /// The names of the markers `pick` takes, `a/b/c`.

@@ -60,7 +60,8 @@ struct DumpOut {
 
 /// The visual outputs of one run.
 pub struct Visuals {
-    overlay: Option<Overlay>,
+    /// Each camera's overlay, its labels in that camera's colours.
+    overlay: Option<[Overlay; 2]>,
     /// Overlay copies of the current frames, left and right (empty without an overlay).
     bufs: [Vec<u8>; 2],
     sizes: [(u32, u32); 2],
@@ -123,7 +124,9 @@ impl Visuals {
             }
             None => None,
         };
-        let overlay = opts.wants_overlay().then(|| Overlay::new(&config.markers));
+        let overlay = opts
+            .wants_overlay()
+            .then(|| [false, true].map(|right| Overlay::for_camera(&config.markers, right)));
         let bufs = sizes.map(|(w, h)| {
             if overlay.is_some() {
                 vec![0u8; crate::frame::frame_len(w, h)]
@@ -166,14 +169,14 @@ impl Visuals {
             rec.push(pipeline.output());
         }
         let snapshot = self.snapshots.first() == Some(&index);
-        if let Some(overlay) = &self.overlay {
+        if let Some(overlays) = &self.overlay {
             if self.dumps.is_some() || snapshot {
                 let trackers = [pipeline.left(), pipeline.right()];
                 let frames = [left, right];
                 for (k, side) in ["left", "right"].into_iter().enumerate() {
                     let mut caption = heapless::String::<40>::new();
                     let _ = write!(caption, "{side}  frame {index}");
-                    overlay
+                    overlays[k]
                         .annotate_verdicts(
                             trackers[k],
                             &pipeline.output().markers,
