@@ -372,21 +372,21 @@ fn save_under_the_units_command_line_writes_only_the_state_directory() {
     std::fs::set_permissions(&etc, std::fs::Permissions::from_mode(0o755)).unwrap();
     assert_eq!(listing(&etc), etc_before, "the config's folder changed");
     let text = std::fs::read_to_string(&colors).unwrap();
+    // A colour taken in the left view is the left camera's.
     assert!(
-        text.contains("name = \"l_hand\"") && text.contains(&color),
+        text.contains("name = \"l_hand\"") && text.contains(&format!("color_left = \"{color}\"")),
         "{text}"
     );
-    // The next start lays it over the config.
+    // The next start lays it over the config: the left camera looks for it.
     let (_run, addr) = start(&["--frames", "1", "--http-hold", "60"]);
     let state = http(addr, "GET", "/state.json", "");
     let hand = state
         .split("{\"name\":\"l_hand\"")
         .nth(1)
         .unwrap_or_default();
-    assert!(
-        hand.starts_with(&format!(",\"color\":\"{color}\"")),
-        "{state}"
-    );
+    let left = hand.split("\"left\":{").nth(1).unwrap_or_default();
+    let left = left.split('}').next().unwrap_or_default();
+    assert!(left.contains(&format!("\"color\":\"{color}\"")), "{state}");
 }
 
 /// How long a stop may take from the signal to the exit: a second, more under qemu-user
