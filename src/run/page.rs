@@ -103,8 +103,9 @@ const FRESH_WAIT: Duration = Duration::from_millis(300);
 const REPLY_TIMEOUT: Duration = Duration::from_secs(3);
 /// JPEG quality of the views.
 const JPEG_QUALITY: u8 = 80;
-/// The state JSON's preallocated capacity: 16 markers with 32-character names need about
-/// 5 kB, so it never grows in the frame loop.
+/// The state JSON's preallocated capacity: 16 markers with 32-character names, each with
+/// its status and both cameras' states, colours and positions, need about 5.6 kB at most,
+/// so it never grows in the frame loop.
 const STATE_CAPACITY: usize = 8192;
 
 /// What `--http` asked for.
