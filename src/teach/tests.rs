@@ -79,16 +79,13 @@ fn without_a_tpose_markers_are_numbered_by_group() {
         "......ggg.......",
     ]);
     let f = YuyvFrame::new_checked(&buf[..], w, h).unwrap();
-    let p = propose(&f, None, &MarkerParams::default());
+    let p = propose(&f, None, None, &MarkerParams::default());
     assert!(!p.tpose);
     let names: Vec<&str> = p.markers.iter().map(|m| m.name.as_str()).collect();
     assert_eq!(names, ["marker1", "marker2", "marker3"]);
     assert_eq!(p.markers[0].rgb, p.markers[1].rgb);
     assert!(p.markers[0].left.unwrap().0 < p.markers[1].left.unwrap().0);
-    assert!(matches!(
-        p.warnings[..],
-        [Warning::NoTPose { groups: 2, .. }]
-    ));
+    assert!(matches!(p.warnings[..], [Warning::NotStereo { groups: 2 }]));
 }
 
 #[test]
@@ -106,10 +103,10 @@ fn colours_too_close_are_checked_in_each_camera() {
     let no_views: &[(Camera, &YuyvFrame<&[u8]>)] = &[];
     // Apart in both cameras' colours: nothing.
     let apart = [m("a", red, None, None), m("b", blue, None, None)];
-    assert_eq!(check_markers(&apart, no_views), vec![]);
+    assert_eq!(check_markers(&apart, no_views, None), vec![]);
     // b's left colour is nearly a's: too close in the left camera only.
     let left = [m("a", red, None, None), m("b", blue, Some(near_red), None)];
-    let w = check_markers(&left, no_views);
+    let w = check_markers(&left, no_views, None);
     assert!(
         matches!(
             w[..],
@@ -129,7 +126,7 @@ fn colours_too_close_are_checked_in_each_camera() {
     );
     // The same colours in both cameras: said once, for both.
     let both = [m("a", red, None, None), m("b", near_red, None, None)];
-    let w = check_markers(&both, no_views);
+    let w = check_markers(&both, no_views, None);
     assert!(
         matches!(w[..], [Warning::TooClose { camera: None, .. }]),
         "{w:?}"
@@ -186,7 +183,7 @@ fn without_a_tpose_the_views_colours_are_compared_too() {
     for (red, apart) in [([220, 30, 40], false), ([200, 30, 90], true)] {
         let (rb, _, _) = picture_with(&rows, red);
         let r = YuyvFrame::new_checked(&rb[..], w, h).unwrap();
-        let out = propose(&l, Some(&r), &p);
+        let out = propose(&l, Some(&r), None, &p);
         let reds = &out.markers[..2];
         println!("{:?} {:?}", out.markers, out.notes);
         if apart {
