@@ -17,6 +17,8 @@
 //! particles = 256
 //! [stereo]                   # optional
 //! max_reprojection_px = 4.0
+//! [body]                     # optional
+//! ball_diameter = 0.045      # metres: the markers' balls (the T-pose start's size check)
 //! [[marker]]
 //! name = "l_shoulder"
 //! color = "#d0306a"
@@ -104,6 +106,7 @@ pub struct Config {
     /// `[marker.tracker]` table gets (and what `teach` measures colours with).
     pub tracker: MarkerParams,
     pub stereo: StereoParams,
+    pub body: BodyParams,
     /// The One Euro filter of the angles the outputs send (and ANGLES.csv records).
     pub smoothing: SmoothingParams,
     /// `[[output]]` tables (checked, not opened).
@@ -250,6 +253,24 @@ impl Default for StereoParams {
     }
 }
 
+/// The person's markers (`[body]`).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BodyParams {
+    /// Diameter of the marker balls, metres. The T-pose start pairs only regions whose
+    /// image size fits a ball of about this size at their triangulated depth. Default
+    /// 0.045 (4.5 cm).
+    pub ball_diameter: f64,
+}
+
+impl Default for BodyParams {
+    fn default() -> Self {
+        BodyParams {
+            ball_diameter: 0.045,
+        }
+    }
+}
+
 /// A config that could not be loaded. `Display` is one line naming file and field.
 #[derive(Debug)]
 pub struct ConfigError {
@@ -276,6 +297,8 @@ struct RawConfig {
     tracker: ParamOverrides,
     #[serde(default)]
     stereo: StereoParams,
+    #[serde(default)]
+    body: BodyParams,
     #[serde(default)]
     marker: Vec<RawMarker>,
     #[serde(default)]
@@ -563,6 +586,14 @@ impl Config {
             )));
         }
 
+        let b = raw.body;
+        if !(b.ball_diameter.is_finite() && (0.005..=0.5).contains(&b.ball_diameter)) {
+            return Err(err(format!(
+                "body.ball_diameter: {} must be between 0.005 and 0.5 (metres)",
+                b.ball_diameter
+            )));
+        }
+
         let smoothing = raw.smoothing.params();
         smoothing
             .validate()
@@ -577,6 +608,7 @@ impl Config {
             markers,
             tracker: base_params,
             stereo: s,
+            body: b,
             smoothing,
             outputs: raw.output,
             servos: raw.servo,
@@ -1299,6 +1331,7 @@ particles = 50
     #[test]
     fn parses_and_resolves_paths() {
         let c = parse(GOOD).unwrap();
+        assert_eq!(c.body.ball_diameter, 0.045, "the default ball");
         assert_eq!(
             c.left.source,
             SourceSpec::Dump(PathBuf::from("/cfg/run/left.yuv"))
@@ -1372,6 +1405,11 @@ particles = 50
                 "marker[1].name",
             ),
             ("source = \"left.yuv\"\n", "", "source"),
+            (
+                "[calibration]",
+                "[body]\nball_diameter = 4.5\n[calibration]",
+                "body.ball_diameter: 4.5 must be between 0.005 and 0.5 (metres)",
+            ),
         ] {
             let e = parse(&GOOD.replacen(from, to, 1)).unwrap_err().to_string();
             assert!(e.contains(want), "{want}: {e}");

@@ -127,6 +127,7 @@ impl Pipeline {
             &specs,
             AssocParams {
                 max_reprojection_px: config.stereo.max_reprojection_px,
+                ball_radius_m: config.body.ball_diameter / 2.0,
                 ..AssocParams::default()
             },
         );
