@@ -216,9 +216,9 @@ fn room_320() {
     );
 }
 
-/// Where the hands cross over the head at 320x240 the tracker does not yet meet the
-/// targets (measured: lost 3.0 %, 9 swaps, a 4-frame wrong run, 2D p95 1.09 px); at 640x480 it does
-/// except one swap (`crossing_640`). This test holds the 320x240 result from getting worse.
+/// Measured: lost 1.13 % (over the 1 % target: the hands hide each other over the head
+/// and one is honestly unknown while it is), 0 swaps, longest wrong run 1 frame, 3D median
+/// 7.8 mm.
 #[test]
 fn crossing_320() {
     let (ours, _) = measure(&small("crossing"));
@@ -226,12 +226,8 @@ fn crossing_320() {
         &ours,
         320,
         &Targets {
-            lost_percent: 4.0,
-            p95_px_640: 2.5,
+            lost_percent: 1.5,
             median_mm: 10.0,
-            back_mean: 9.0,
-            swaps: 12,
-            wrong_run: 6,
             ..TARGETS
         },
     );

@@ -195,6 +195,11 @@ const RING_MAX: u8 = 200;
 /// one ball seen by two filters.
 const MERGED_SHARE: f64 = 0.8;
 
+/// [`Assoc::check_one_ball`]: two lone views are one ball when they triangulate within
+/// this many pixels, to a point this near (metres, plus its depth σ) both markers' last.
+const ONE_BALL_PX: f64 = 1.5;
+const ONE_BALL_M: f64 = 0.1;
+
 /// Most known distractors kept (see [`Assoc::distractors`]).
 const MAX_DISTRACTORS: usize = 16;
 
@@ -493,7 +498,56 @@ impl Assoc {
                 }
             }
         }
+        self.check_one_ball(left, right, cal);
         self.check_hidden(left, right, cal);
+    }
+
+    /// Two same-colour markers, each seen in a different camera only, whose two views
+    /// triangulate to one point where both were last frame: one ball, seen by one
+    /// marker's filter in one camera and the other's in the other (two hands one behind
+    /// the other in both views; each camera's same-colour restriction gave the ball to a
+    /// different filter). The ball is the nearer marker's, by last frame's points; the
+    /// farther one is hidden, and its view goes (the nearer one's other view is then
+    /// found on the epipolar line).
+    fn check_one_ball(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+        for i in 0..self.n {
+            for j in 0..self.n {
+                let (wi, wj) = (self.work[i], self.work[j]);
+                // i in the left view only, j in the right only.
+                let crossed = wi.live == [true, false] && wj.live == [false, true];
+                if i == j || self.group[i] != self.group[j] || !crossed {
+                    continue;
+                }
+                let (Some(p), Some(q)) = (left.views()[i].position, right.views()[j].position)
+                else {
+                    continue;
+                };
+                let (Some(a), Some(b)) = (self.memory[i].world, self.memory[j].world) else {
+                    continue;
+                };
+                let Some((e, err)) = self.triangulate(cal, p, q) else {
+                    continue;
+                };
+                let tol = ONE_BALL_M + STEREO_SIGMAS * e.sigma_depth;
+                if err > ONE_BALL_PX || e.x.distance(a) > tol || e.x.distance(b) > tol {
+                    continue;
+                }
+                let (k, side) = if a.distance(mid) > b.distance(mid) {
+                    (i, Side::Left)
+                } else {
+                    (j, Side::Right)
+                };
+                self.work[k].accepted = false;
+                self.work[k].reason = Some(Reason::Hidden);
+                self.veto(k, side, left, right);
+            }
+        }
     }
 
     /// Whether marker `i`'s view in `side` sits on the image of a known distractor of its
@@ -881,8 +935,12 @@ impl Assoc {
                         continue;
                     }
                     // `i` is hidden if it is farther from this camera than `j`, or if only
-                    // `j` passed this frame's checks.
-                    let far = match (self.depth_point(i), self.depth_point(j)) {
+                    // `j` passed this frame's checks. The depth order is last frame's
+                    // points where there are any: this frame's are one ball's when both
+                    // filters sit on it, alike but for noise, and could put a different
+                    // marker behind in each camera.
+                    let before = |k: usize| self.memory[k].world.or(self.depth_point(k));
+                    let far = match (before(i), before(j)) {
                         (Some(a), Some(b)) => cam.to_camera(a).z > cam.to_camera(b).z,
                         _ => false,
                     };
