@@ -510,6 +510,7 @@ impl Config {
 /// [wand]
 /// length = 0.40                      # metres between the two ball centres, 0.05..=5
 /// colors = ["#d0306a", "#2f8ad0"]    # sRGB of the balls; the first is the lower one in the hold
+/// ball_diameter = 0.045              # optional: the balls' diameter, metres, 0.005..=0.5 (default 0.045)
 /// focal_px = 620.0                   # optional: a focal-length guess, pixels at the camera width
 /// hold_frames = 30                   # optional: fewest still frames of the final hold (>= 10)
 /// ```
@@ -517,6 +518,7 @@ impl Config {
 pub struct WandConfig {
     pub length_m: f64,
     pub colors: [[u8; 3]; 2],
+    pub ball_diameter_m: f64,
     pub focal_px: Option<f64>,
     pub hold_frames: usize,
 }
@@ -564,7 +566,13 @@ fn show(v: &toml::Value) -> String {
 
 /// `[wand]` keys, checked by hand so that every error names its key.
 fn wand_config(t: &toml::Table) -> Result<WandConfig, String> {
-    const KEYS: [&str; 4] = ["length", "colors", "focal_px", "hold_frames"];
+    const KEYS: [&str; 5] = [
+        "length",
+        "colors",
+        "ball_diameter",
+        "focal_px",
+        "hold_frames",
+    ];
     if let Some(k) = t.keys().find(|k| !KEYS.contains(&k.as_str())) {
         return Err(format!(
             "wand.{k}: unknown key; [wand] has {}",
@@ -618,6 +626,24 @@ fn wand_config(t: &toml::Table) -> Result<WandConfig, String> {
     if colors[0] == colors[1] {
         return Err("wand.colors: the two balls need different colours".into());
     }
+    let ball_diameter_m = match t.get("ball_diameter") {
+        None => crate::calib::BALL_DIAMETER_M,
+        Some(v) => {
+            let d = number("ball_diameter", v)?;
+            if !(d.is_finite() && (0.005..=0.5).contains(&d)) {
+                return Err(format!(
+                    "wand.ball_diameter: {d} is not a diameter in metres in 0.005..=0.5 (e.g. \
+                     0.045)"
+                ));
+            }
+            if d >= length_m {
+                return Err(format!(
+                    "wand.ball_diameter: {d} m is not less than wand.length ({length_m} m)"
+                ));
+            }
+            d
+        }
+    };
     let focal_px = match t.get("focal_px") {
         None => None,
         Some(v) => {
@@ -643,6 +669,7 @@ fn wand_config(t: &toml::Table) -> Result<WandConfig, String> {
     Ok(WandConfig {
         length_m,
         colors,
+        ball_diameter_m,
         focal_px,
         hold_frames,
     })
@@ -1470,6 +1497,7 @@ colors = ["#d0306a", "#2f8ad0"]
         assert_eq!(c.wand.length_m, 0.4);
         assert_eq!(c.wand.colors, [[0xd0, 0x30, 0x6a], [0x2f, 0x8a, 0xd0]]);
         assert_eq!(c.wand.hold_frames, crate::calib::MIN_HOLD_FRAMES);
+        assert_eq!(c.wand.ball_diameter_m, crate::calib::BALL_DIAMETER_M);
         assert_eq!(
             c.right.source,
             SourceSpec::Device(PathBuf::from("/dev/video2"))
@@ -1516,6 +1544,16 @@ colors = ["#d0306a", "#2f8ad0"]
                 "length = 0.4",
                 "length = 0.4\nfocal_px = 0",
                 "wand.focal_px: 0 must be",
+            ),
+            (
+                "length = 0.4",
+                "length = 0.4\nball_diameter = 45",
+                "wand.ball_diameter: 45 is not a diameter",
+            ),
+            (
+                "length = 0.4",
+                "length = 0.4\nball_diameter = \"big\"",
+                "wand.ball_diameter: \"big\" is not a number",
             ),
             (
                 "length = 0.4",

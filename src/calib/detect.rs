@@ -97,6 +97,10 @@ pub struct Ball {
     /// `sqrt(12 (λ1 - λ2))` of the coverage's second moments, what a disk swept along a
     /// segment of that length adds along it.
     pub smear_px: f64,
+    /// The sub-pixel centre could not be measured (too little of a ball's outline around
+    /// the region): `centre` and `radius` are the region's coarse centroid and area. Kept
+    /// so that the region still counts as a candidate, never used as an observation.
+    pub rough: bool,
 }
 
 /// The candidates of one colour in one view, largest region first.
@@ -178,23 +182,23 @@ impl BallDetector {
                     .map(|b| coarse(b) - here)
                     .min_by(|a, b| a.length_squared().total_cmp(&b.length_squared()))
                     .and_then(|d| d.try_normalize());
-                if let Some(ball) = self.centre(frame, c, blob, stick) {
-                    let _ = out.balls[c].push(ball);
-                }
+                let ball = self.centre(frame, c, blob, stick);
+                let _ = out.balls[c].push(ball);
             }
         }
         self.blobs = blobs;
         out
     }
 
-    /// The sub-pixel centre and radius around one region (see the module docs).
+    /// The sub-pixel centre and radius around one region (see the module docs); the
+    /// region's coarse ones, marked [`Ball::rough`], where they cannot be measured.
     fn centre<T: AsRef<[u8]>>(
         &mut self,
         frame: &YuyvFrame<T>,
         c: usize,
         b: &Blob,
         stick: Option<DVec2>,
-    ) -> Option<Ball> {
+    ) -> Ball {
         let (w, h) = (self.width as i32, self.height as i32);
         let x0 = (b.min_x - WINDOW_MARGIN_PX).max(0);
         let x1 = (b.max_x + WINDOW_MARGIN_PX).min(w - 1);
@@ -251,14 +255,18 @@ impl BallDetector {
             radius: (f64::from(b.area) / std::f64::consts::PI).sqrt().max(1.5),
             smear_px: 0.0,
         };
-        let disk = win.coverage(start)?;
         let at_border = b.min_x <= 1 || b.min_y <= 1 || b.max_x >= w - 2 || b.max_y >= h - 2;
-        Some(Ball {
+        let (disk, rough) = match win.coverage(start) {
+            Some(d) => (d, false),
+            None => (start, true),
+        };
+        Ball {
             centre: disk.centre,
             radius: disk.radius,
             at_border,
             smear_px: disk.smear_px,
-        })
+            rough,
+        }
     }
 }
 

@@ -5,11 +5,15 @@
 //!
 //! 1. [`detect`]: per frame and view, the marker-like regions of the two ball colours and
 //!    their sub-pixel centres ([`FrameBalls`]).
-//! 2. [`resolve`]: which candidate is the ball. A frame is used only where each ball is
-//!    exactly one region in each view; a region seen at the same spot in a large share of
-//!    the recording (a poster, a cushion of a ball's colour) is the room, not the wand, and
-//!    is dropped where it makes a frame ambiguous. Balls at the image border or touching
-//!    each other are not used.
+//! 2. [`resolve`]: which candidate is the ball. A region seen at the same spot in a large
+//!    share of the first half of the recording (a poster, a cushion or a ball of a ball's
+//!    colour on a stand: the wand is waved there, the hold comes at the end) is the room,
+//!    not the wand, and is never a ball. Of the rest, a frame is used only where exactly
+//!    one pair of candidates (one of each colour) in each view is near enough to be the
+//!    wand for the balls' apparent size ([`within_reach`]), that pair's radii fit too
+//!    ([`wand_shaped`]), and no region of a ball's colour is left unmeasured; two
+//!    possible pairs are ambiguous and the frame is dropped rather than guessed. Balls at the image border, without a measured centre ([`Ball::rough`]) or
+//!    touching each other are not used.
 //! 3. First guess ([`geometry`]): the fundamental matrix by RANSAC over all ball
 //!    correspondences; the data must not be explained by a homography (balls nearly on a
 //!    plane) nor lie on a line. Principal points at the image centres; the focal length
@@ -50,6 +54,7 @@ pub mod world;
 use std::fmt;
 
 use glam::{DMat3, DVec2, DVec3};
+use heapless::Vec as HVec;
 
 use crate::stereo::{Camera, StereoCalibration};
 use bundle::{Adjusted, Lens, Observation, Rig, Settings, Wand, LENS_PARAMS};
@@ -58,14 +63,17 @@ use world::{StillRun, WorldFrame};
 
 /// Fewest still frames of the final hold (the contract).
 pub const MIN_HOLD_FRAMES: usize = 30;
+/// The balls' diameter when none is configured, metres (a 45 mm ball: a table-tennis ball
+/// is 40 mm).
+pub const BALL_DIAMETER_M: f64 = 0.045;
 /// Fewest usable frames to calibrate at all.
 pub const MIN_FRAMES: usize = 40;
 /// Fewer usable frames than this gives a warning.
 pub const FEW_FRAMES: usize = 200;
 /// σ of the principal-point prior as a fraction of the image width.
 pub const PRINCIPAL_PRIOR_FRACTION: f64 = 0.05;
-/// A region seen within [`STATIC_PX`] of one spot in at least this share of the frames is
-/// part of the room.
+/// A region seen within [`STATIC_PX`] of one spot in at least this share of the first half
+/// of the frames is part of the room.
 pub const STATIC_FRACTION: f64 = 0.4;
 /// See [`STATIC_FRACTION`], pixels.
 pub const STATIC_PX: f64 = 2.0;
@@ -86,6 +94,8 @@ pub const FOV_RANGE_DEG: (f64, f64) = (30.0, 120.0);
 pub struct WandParams {
     /// Distance between the two ball centres, metres.
     pub length: f64,
+    /// Diameter of the balls, metres (see [`wand_shaped`]).
+    pub ball_diameter: f64,
     /// A focal-length guess in pixels (both cameras), or `None` to search.
     pub focal_px: Option<f64>,
     /// Fewest still frames of the final hold.
@@ -379,8 +389,45 @@ pub struct Calibration {
     pub report: Report,
 }
 
+/// Whether two candidates, `lo` of the lower ball's colour and `up` of the upper's, in one
+/// view are near enough to be the wand's two balls for their apparent size (no focal
+/// length needed). A ball of diameter `D` at depth `z` has a radius of about `f D / 2z`
+/// pixels, so the nearer ball's radius `r` bounds the depth and with it how far apart in
+/// the picture two points `L` apart can be: about `f L / z = (2L/D) r`, times
+/// [`WAND_SPREAD_SLACK`] for the wider spread off the optical axis and for blur.
+pub fn within_reach(lo: &Ball, up: &Ball, length: f64, ball_diameter: f64) -> bool {
+    let near = lo.radius.max(up.radius);
+    let apart = lo.centre.distance(up.centre);
+    apart <= WAND_SPREAD_SLACK * 2.0 * (length / ball_diameter) * near + RADIUS_SLACK_PX
+}
+
+/// Whether two candidates can be the wand's balls: [`within_reach`], and radii that differ
+/// no more than their depths can: the farther ball is at most `L` deeper, so the ratio is
+/// at most `1 + L/z`, `z` taken at its smallest for `near` and the widest lens searched
+/// (a loose bound: it rejects a region several times the other ball's size).
+pub fn wand_shaped(lo: &Ball, up: &Ball, length: f64, ball_diameter: f64, width: u32) -> bool {
+    let (near, far) = (lo.radius.max(up.radius), lo.radius.min(up.radius));
+    let f_min = f64::from(width) / 2.0 / (FOV_RANGE_DEG.1.to_radians() / 2.0).tan();
+    let max_ratio = 1.0 + 2.0 * (length / ball_diameter) * near / f_min;
+    within_reach(lo, up, length, ball_diameter)
+        && near <= RADIUS_RATIO_SLACK * max_ratio * far + RADIUS_SLACK_PX
+}
+
+/// See [`within_reach`]: how much wider than `(2L/D) r` the balls may be apart.
+pub const WAND_SPREAD_SLACK: f64 = 2.0;
+/// See [`wand_shaped`]: how much the ratio of the balls' measured radii may exceed their
+/// depths' (blur, a partly shaded ball).
+pub const RADIUS_RATIO_SLACK: f64 = 1.3;
+/// See [`within_reach`] and [`wand_shaped`]: pixels added to each bound (small balls' radii are coarse).
+pub const RADIUS_SLACK_PX: f64 = 1.5;
+
 /// Picks each frame's balls (see the module docs, stage 2).
-pub fn resolve(frames: &[FrameBalls]) -> Result<Resolved, CalibError> {
+pub fn resolve(
+    frames: &[FrameBalls],
+    width: u32,
+    length: f64,
+    ball_diameter: f64,
+) -> Result<Resolved, CalibError> {
     if frames.is_empty() {
         return Err(CalibError::NoFrames);
     }
@@ -394,12 +441,15 @@ pub fn resolve(frames: &[FrameBalls]) -> Result<Resolved, CalibError> {
             }
         }
     }
-    // Static regions: per camera and colour, how many frames have a region near each one.
+    // Static regions: per camera and colour, whether the first half of the recording
+    // (the wand is waved there; the still hold is at the end) has a region near a spot
+    // in a large share of its frames.
     let n = frames.len();
-    let static_min = ((n as f64 * STATIC_FRACTION).ceil() as usize).max(2);
+    let first = &frames[..n.div_ceil(2)];
+    let static_min = ((first.len() as f64 * STATIC_FRACTION).ceil() as usize).max(2);
     let is_static = |camera: usize, ball: usize, p: DVec2| -> bool {
         let mut count = 0;
-        for f in frames {
+        for f in first {
             if f.views[camera].balls[ball]
                 .iter()
                 .any(|b| b.centre.distance(p) <= STATIC_PX)
@@ -418,47 +468,68 @@ pub fn resolve(frames: &[FrameBalls]) -> Result<Resolved, CalibError> {
     for f in frames {
         let mut obs = [[DVec2::ZERO; 2]; 2];
         let mut sm = [[0.0; 2]; 2];
-        let mut radii = [[0.0; 2]; 2];
         let mut why: Option<&mut usize> = None;
         'views: for k in 0..2 {
             if f.missing[k] {
                 why = Some(&mut rejected.missing);
                 break;
             }
-            for b in 0..2 {
-                let v = &f.views[k];
-                let mut pick: Option<Ball> = None;
-                let mut count = 0;
-                let several = v.balls[b].len() > 1 || usize::from(v.regions[b]) > v.balls[b].len();
-                for cand in &v.balls[b] {
-                    if several && is_static(k, b, cand.centre) {
-                        continue;
-                    }
-                    count += 1;
-                    pick = Some(*cand);
-                }
-                let extra = usize::from(v.regions[b]).saturating_sub(v.balls[b].len());
-                match pick {
-                    None => {
-                        why = Some(&mut rejected.missing);
-                        break 'views;
-                    }
-                    Some(_) if count + extra > 1 => {
-                        why = Some(&mut rejected.ambiguous);
-                        break 'views;
-                    }
-                    Some(ball) if ball.at_border => {
-                        why = Some(&mut rejected.at_border);
-                        break 'views;
-                    }
-                    Some(ball) => {
-                        obs[k][b] = ball.centre;
-                        radii[k][b] = ball.radius;
-                        sm[k][b] = ball.smear_px;
+            let v = &f.views[k];
+            // The candidates that are not the room's.
+            let moving: [HVec<Ball, { detect::MAX_CANDIDATES }>; 2] = [0, 1].map(|b| {
+                v.balls[b]
+                    .iter()
+                    .filter(|c| !is_static(k, b, c.centre))
+                    .copied()
+                    .collect()
+            });
+            // Regions beyond those kept: unknown, so possibly the ball.
+            let unknown = [0, 1].map(|b| usize::from(v.regions[b]) > v.balls[b].len());
+            // The pairs near enough to be the wand (see `within_reach`). The radii do not
+            // tell pairs apart: a ball in front of a region of its colour is measured as
+            // one large region. The one pair must also have radii a wand can have.
+            let mut pair: Option<(Ball, Ball)> = None;
+            let mut pairs = 0;
+            for lo in &moving[0] {
+                for up in &moving[1] {
+                    if within_reach(lo, up, length, ball_diameter) {
+                        pairs += 1;
+                        pair = Some((*lo, *up));
                     }
                 }
             }
-            if obs[k][0].distance(obs[k][1]) < radii[k][0] + radii[k][1] + 1.0 {
+            let (lo, up) = match pair {
+                None if moving.iter().any(|m| m.len() > 1) || unknown.iter().any(|&u| u) => {
+                    why = Some(&mut rejected.ambiguous);
+                    break 'views;
+                }
+                None => {
+                    why = Some(&mut rejected.missing);
+                    break 'views;
+                }
+                Some(_) if pairs > 1 || unknown.iter().any(|&u| u) => {
+                    why = Some(&mut rejected.ambiguous);
+                    break 'views;
+                }
+                Some((lo, up)) if !wand_shaped(&lo, &up, length, ball_diameter, width) => {
+                    why = Some(&mut rejected.missing);
+                    break 'views;
+                }
+                Some(p) => p,
+            };
+            for (b, ball) in [lo, up].into_iter().enumerate() {
+                if ball.rough {
+                    why = Some(&mut rejected.missing);
+                    break 'views;
+                }
+                if ball.at_border {
+                    why = Some(&mut rejected.at_border);
+                    break 'views;
+                }
+                obs[k][b] = ball.centre;
+                sm[k][b] = ball.smear_px;
+            }
+            if lo.centre.distance(up.centre) < lo.radius + up.radius + 1.0 {
                 why = Some(&mut rejected.overlap);
                 break;
             }
@@ -689,7 +760,7 @@ pub fn calibrate(
     height: u32,
     params: &WandParams,
 ) -> Result<Calibration, CalibError> {
-    let resolved = resolve(frames)?;
+    let resolved = resolve(frames, width, params.length, params.ball_diameter)?;
     let mut rejected = resolved.rejected;
     let (w, h) = (f64::from(width), f64::from(height));
     let scale = w / 640.0;
@@ -1117,8 +1188,9 @@ pub fn verify(
     width: u32,
     height: u32,
     length: f64,
+    ball_diameter: f64,
 ) -> Result<Verification, CalibError> {
-    let resolved = resolve(frames)?;
+    let resolved = resolve(frames, width, length, ball_diameter)?;
     let mut lengths = Vec::new();
     let mut points = Vec::new();
     let mut sq = [0.0; 2];
@@ -1162,4 +1234,122 @@ pub fn verify(
         coverage: coverage(&points, f64::from(width), f64::from(height)),
         points,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const W: u32 = 640;
+    const L: f64 = 0.4;
+    const D: f64 = 0.045;
+
+    fn ball(x: f64, y: f64, r: f64) -> Ball {
+        Ball {
+            centre: DVec2::new(x, y),
+            radius: r,
+            at_border: false,
+            smear_px: 0.0,
+            rough: false,
+        }
+    }
+
+    /// A view with the given candidates per colour (each its own region).
+    fn view(lo: &[Ball], up: &[Ball]) -> ViewBalls {
+        let mut v = ViewBalls::default();
+        for (b, cands) in [lo, up].into_iter().enumerate() {
+            for c in cands {
+                v.balls[b].push(*c).unwrap();
+            }
+            v.regions[b] = cands.len() as u16;
+        }
+        v
+    }
+
+    /// Frame `i` of a wand waved across the picture: balls of radius 5 px, 100 px apart.
+    fn wand_at(i: usize) -> [Ball; 2] {
+        let x = 100.0 + 4.0 * i as f64;
+        let y = 300.0 - 1.5 * i as f64;
+        [ball(x, y, 5.0), ball(x + 30.0, y - 95.0, 5.2)]
+    }
+
+    #[test]
+    fn sizes_bound_where_the_other_ball_can_be() {
+        let lo = ball(100.0, 300.0, 5.0);
+        // (2L/D) r = 89 px, twice that with the slack: 100 px and 170 px apart fit ...
+        assert!(wand_shaped(&lo, &ball(100.0, 200.0, 5.0), L, D, W));
+        assert!(wand_shaped(&lo, &ball(270.0, 300.0, 5.0), L, D, W));
+        // ... 200 px does not, nor a region five times the ball's size beside it (the
+        // bound on the ratio is loose: it holds for the widest lens searched, 120 degrees).
+        assert!(!wand_shaped(&lo, &ball(300.0, 300.0, 5.0), L, D, W));
+        assert!(!wand_shaped(&lo, &ball(100.0, 200.0, 25.0), L, D, W));
+        // A larger ball (nearer the camera) may be further away.
+        assert!(wand_shaped(
+            &ball(100.0, 300.0, 10.0),
+            &ball(300.0, 300.0, 9.0),
+            L,
+            D,
+            W
+        ));
+    }
+
+    #[test]
+    fn a_static_ball_of_a_wand_colour_is_never_taken_for_the_wand() {
+        // A ball of the upper colour and size on a stand, 60 px from the wand's path, in
+        // every frame; the real upper ball is hidden in every tenth frame.
+        let stand = ball(150.0, 260.0, 5.1);
+        let frames: Vec<FrameBalls> = (0..100)
+            .map(|i| {
+                let [lo, up] = wand_at(i);
+                let up: &[Ball] = if i % 10 == 3 { &[stand] } else { &[up, stand] };
+                FrameBalls {
+                    views: [view(&[lo], up), view(&[lo], up)],
+                    missing: [false; 2],
+                }
+            })
+            .collect();
+        let r = resolve(&frames, W, L, D).unwrap();
+        assert_eq!(r.rejected.missing, 10, "{:?}", r.rejected);
+        assert_eq!(r.rejected.total(), 10, "{:?}", r.rejected);
+        for (i, o) in r.track.iter().enumerate() {
+            if let Some(o) = o {
+                let [lo, up] = wand_at(i);
+                assert_eq!(o[0], [lo.centre, up.centre], "frame {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn two_possible_pairs_drop_the_frame_one_is_kept() {
+        let mut frames = Vec::new();
+        for i in 0..40 {
+            let [lo, up] = wand_at(i);
+            // A moving second region of the lower colour: near the wand in the even frames
+            // (either could be the ball: ambiguous), far off in the odd ones (it cannot be).
+            let dx = if i % 2 == 0 { 20.0 } else { 400.0 };
+            let other = ball(lo.centre.x + dx, lo.centre.y - 20.0, 5.0);
+            frames.push(FrameBalls {
+                views: [view(&[lo, other], &[up]), view(&[lo], &[up])],
+                missing: [false; 2],
+            });
+        }
+        let r = resolve(&frames, W, L, D).unwrap();
+        assert_eq!(r.rejected.ambiguous, 20, "{:?}", r.rejected);
+        assert_eq!(r.rejected.total(), 20, "{:?}", r.rejected);
+        for (i, o) in r.track.iter().enumerate() {
+            assert_eq!(o.is_some(), i % 2 == 1, "frame {i}");
+            if let Some(o) = o {
+                assert_eq!(o[0][0], wand_at(i)[0].centre, "frame {i}");
+            }
+        }
+        // A region counted but not measured (beyond the kept candidates) is ambiguous too.
+        let mut v = view(&[wand_at(0)[0]], &[wand_at(0)[1]]);
+        v.regions[0] = 2;
+        let f = FrameBalls {
+            views: [v.clone(), v],
+            missing: [false; 2],
+        };
+        let r = resolve(&[f], W, L, D).unwrap();
+        assert_eq!(r.rejected.ambiguous, 1);
+    }
 }

@@ -149,7 +149,8 @@ pub fn calibrate(
     let fail = |e: calib::CalibError| Error::Setup(format!("{}: {e}", config.path.display()));
     let wand = &config.wand;
     if let (Some(cal), Some(path)) = (existing, &opts.verify) {
-        let v = calib::verify(&cal, &frames, w, h, wand.length_m).map_err(fail)?;
+        let v = calib::verify(&cal, &frames, w, h, wand.length_m, wand.ball_diameter_m)
+            .map_err(fail)?;
         let fits = v.fits(wand.length_m, w);
         let _ = write_verification(out, &config, path, &v);
         if let Some(p) = &opts.plot {
@@ -177,6 +178,7 @@ pub fn calibrate(
     }
     let params = WandParams {
         length: wand.length_m,
+        ball_diameter: wand.ball_diameter_m,
         focal_px: wand.focal_px,
         min_hold_frames: wand.hold_frames,
     };
