@@ -30,7 +30,7 @@ use glam::{DMat3, DVec2, DVec3};
 
 use super::motion::{sin_cos, Person, Placement, Pose, MARKER_RADIUS};
 use super::raster::{self, Finish, Prim, Rgb, Shape, View};
-use super::{hex, yuyv, Lighting, Rig};
+use super::{hex, room, yuyv, Lighting, Response, Rig, RoomObjects};
 use crate::calib::world::WorldFrame;
 use crate::stereo::{Camera, StereoCalibration};
 
@@ -38,6 +38,8 @@ use crate::stereo::{Camera, StereoCalibration};
 pub const NAME: &str = "wand";
 /// Distance between the ball centres, metres.
 pub const LENGTH: f64 = 0.40;
+/// Diameter of the balls, metres (the scenes' markers).
+pub const BALL_DIAMETER: f64 = 2.0 * MARKER_RADIUS;
 /// The lower ball's colour (the example; crimson, as the shoulder markers).
 pub const LOWER_COLOR: [u8; 3] = [0xd0, 0x30, 0x6a];
 /// The upper ball's colour (a light blue).
@@ -64,6 +66,8 @@ pub struct WandRig {
     pub focal: [f64; 2],
     pub offset: [DVec2; 2],
     pub k1: [f64; 2],
+    /// Second radial distortion term (OpenCV's `k2`).
+    pub k2: [f64; 2],
     pub centres: [DVec3; 2],
     pub look_at: DVec3,
     pub roll_deg: [f64; 2],
@@ -79,6 +83,7 @@ impl WandRig {
             focal: [600.0, 604.0],
             offset: [DVec2::ZERO, DVec2::new(-1.5, 1.0)],
             k1: [-0.05, -0.05],
+            k2: [0.0; 2],
             centres: [left, right],
             look_at,
             roll_deg: [0.0, 0.0],
@@ -92,6 +97,7 @@ impl WandRig {
             focal: [455.0, 448.0],
             offset: [DVec2::new(9.0, -6.0), DVec2::new(-5.0, 7.5)],
             k1: [-0.14, -0.11],
+            k2: [0.0; 2],
             centres: [DVec3::new(-0.12, 1.2, 2.2), DVec3::new(0.13, 1.22, 2.2)],
             look_at: DVec3::new(0.0, 1.25, 0.0),
             roll_deg: [0.0, 1.0],
@@ -105,10 +111,67 @@ impl WandRig {
             focal: [720.0, 705.0],
             offset: [DVec2::new(-4.0, 5.0), DVec2::new(6.0, -3.0)],
             k1: [-0.02, -0.035],
+            k2: [0.0; 2],
             centres: [DVec3::new(-0.5, 1.55, 3.1), DVec3::new(0.4, 1.4, 2.9)],
             look_at: DVec3::new(0.0, 1.2, 0.0),
             roll_deg: [1.5, -2.0],
         }
+    }
+
+    /// Cameras mounted high and looking down: f 560 and 575 px, 0.5 m apart at 2.8 m and
+    /// 2.1 m high, aimed at (0, 1.1, 0) (about 19 degrees down), k1 -0.06.
+    pub fn high() -> WandRig {
+        WandRig {
+            focal: [560.0, 575.0],
+            offset: [DVec2::new(3.0, 4.0), DVec2::new(-2.0, -5.0)],
+            k1: [-0.06, -0.06],
+            k2: [0.0; 2],
+            centres: [DVec3::new(-0.25, 2.1, 2.8), DVec3::new(0.25, 2.1, 2.8)],
+            look_at: DVec3::new(0.0, 1.1, 0.0),
+            roll_deg: [0.0, 0.0],
+        }
+    }
+
+    /// Short lenses with strong barrel distortion: f 400 and 410 px (77 degrees across),
+    /// k1 -0.22 and -0.19 with k2 +0.05 and +0.04 (the corners pulled in by a fifth), 0.35
+    /// m apart at 2.0 m.
+    pub fn distorted() -> WandRig {
+        WandRig {
+            focal: [400.0, 410.0],
+            offset: [DVec2::new(-6.0, 3.0), DVec2::new(4.0, -4.0)],
+            k1: [-0.22, -0.19],
+            k2: [0.05, 0.04],
+            centres: [DVec3::new(-0.17, 1.3, 2.0), DVec3::new(0.18, 1.28, 2.0)],
+            look_at: DVec3::new(0.0, 1.3, 0.0),
+            roll_deg: [0.0, 0.0],
+        }
+    }
+
+    /// Both cameras turned about their axes (8 and -6 degrees, as a camera clipped to a
+    /// shelf often is), nearly parallel (aimed 12 m away), 0.22 m apart at 2.4 m.
+    pub fn rolled() -> WandRig {
+        WandRig {
+            focal: [610.0, 600.0],
+            offset: [DVec2::new(2.0, -3.0), DVec2::new(-4.0, 2.0)],
+            k1: [-0.04, -0.06],
+            k2: [0.0; 2],
+            centres: [DVec3::new(-0.11, 1.35, 2.4), DVec3::new(0.11, 1.33, 2.4)],
+            look_at: DVec3::new(0.0, 1.3, -9.6),
+            roll_deg: [8.0, -6.0],
+        }
+    }
+
+    /// The named rigs: `presets`, `wide`, `long`, `high`, `distorted`, `rolled`.
+    pub fn named(name: &str) -> Option<WandRig> {
+        Some(match name {
+            "presets" => WandRig::presets(),
+            "wide" => WandRig::wide(),
+            "long" => WandRig::long(),
+            "high" => WandRig::high(),
+            "distorted" => WandRig::distorted(),
+            "rolled" => WandRig::rolled(),
+            _ => return None,
+        })
     }
 
     /// The exact calibration for `width` x `height` images, in the scene's frame.
@@ -127,7 +190,7 @@ impl WandRig {
                 fy: self.focal[k] * s,
                 cx: w / 2.0 + self.offset[k].x * s,
                 cy: h / 2.0 + self.offset[k].y * s,
-                dist: [self.k1[k], 0.0, 0.0, 0.0, 0.0],
+                dist: [self.k1[k], self.k2[k], 0.0, 0.0, 0.0],
                 rotation,
                 translation: -(rotation * self.centres[k]),
             }
@@ -177,6 +240,13 @@ pub struct WandSpec {
     /// The light (the person scenes' [`Lighting`]): `Side` gives every ball a shading
     /// gradient and a highlight.
     pub lighting: Lighting,
+    /// The room's furniture and distractors ([`RoomObjects`]), their marker colours the
+    /// wand's: a rug of the lower ball's crimson, a pink poster, a cushion and a ball of
+    /// the upper ball's exact colour and size on a stand (hand height, in the volume's
+    /// left), a pink mug.
+    pub room: RoomObjects,
+    /// What the webcams do to the light (the person scenes' [`Response`]).
+    pub response: Response,
 }
 
 /// The `wand` preset: 640x480, 600 frames (520 waving, 20 easing, 60 held), 30 fps, noise
@@ -198,6 +268,12 @@ pub fn preset() -> WandSpec {
         rig: WandRig::presets(),
         path: WandPath::Volume,
         lighting: Lighting::Front,
+        room: RoomObjects {
+            furniture: false,
+            distractors: false,
+            pole: false,
+        },
+        response: Response::IDEAL,
     }
 }
 
@@ -245,6 +321,14 @@ impl WandSpec {
     }
     pub fn with_rig(mut self, rig: WandRig) -> Self {
         self.rig = rig;
+        self
+    }
+    pub fn with_room(mut self, room: RoomObjects) -> Self {
+        self.room = room;
+        self
+    }
+    pub fn with_response(mut self, response: Response) -> Self {
+        self.response = response;
         self
     }
     /// No noise, no blur.
@@ -381,6 +465,10 @@ pub struct WandRenderer {
     /// Where the four unused marker slots go: behind both cameras, never drawn.
     nowhere: DVec3,
     measured: [[u8; 3]; 2],
+    /// The room's static objects (world coordinates), drawn into the backgrounds.
+    statics: Vec<Prim>,
+    /// Per-pixel vignetting gains (empty: none).
+    vignette: Vec<f32>,
 }
 
 impl WandRenderer {
@@ -395,11 +483,12 @@ impl WandRenderer {
         );
         let calibration = spec.rig.calibration(spec.width, spec.height);
         let blur = spec.blur_subframes > 1;
+        let statics = room::room_prims(spec.room, LOWER_COLOR, UPPER_COLOR, MARKER_RADIUS);
         let setting = raster::Setting {
             clutter: spec.clutter,
             decoy: None,
             light: spec.lighting.light(),
-            statics: &[],
+            statics: &statics,
             marker_radius: MARKER_RADIUS,
         };
         let view = |cam| View::new(cam, spec.width, spec.height, blur, &setting);
@@ -417,18 +506,24 @@ impl WandRenderer {
             noise: (spec.noise > 0.0).then(|| yuyv::Noise::new(spec.noise)),
             nowhere,
             measured: [LOWER_COLOR, UPPER_COLOR],
+            statics,
+            vignette: spec.response.vignette(spec.width, spec.height),
         };
         // As for the person scenes: the per-channel median of each ball's wholly visible
         // pixels in a noise-free frame (here the last, in the hold), both views pooled.
-        let pose = r.pose(r.spec.frames.saturating_sub(1) as f64);
+        let last = r.spec.frames.saturating_sub(1);
+        let pose = r.pose(last as f64);
         let mut samples: [Vec<[u8; 3]>; 2] = Default::default();
         let colors = r.colors;
-        for v in &mut r.views {
+        for c in 0..2 {
+            let grade = grade(&r.spec, &r.vignette, c, last);
+            let v = &mut r.views[c];
             wand_prims(&pose, &mut r.world);
             v.draw(&r.world, &pose, &colors);
-            for (px, &id) in v.rgb.iter().zip(&v.id) {
+            for (i, (px, &id)) in v.rgb.iter().zip(&v.id).enumerate() {
                 let k = usize::from(id >> 5);
                 if id & 31 == raster::SAMPLES && (1..=2).contains(&k) {
+                    let px = grade.map_or(*px, |g| g.apply(i, *px));
                     samples[k - 1].push(px.map(yuyv::quantise));
                 }
             }
@@ -476,6 +571,7 @@ impl WandRenderer {
         let pose = self.pose(frame as f64);
         let mut world = Vec::new();
         wand_prims(&pose, &mut world);
+        world.extend_from_slice(&self.statics);
         let (w, h) = (self.spec.width, self.spec.height);
         let cams = [self.calibration.left, self.calibration.right];
         let px = |c: &Camera| [0, 1].map(|k| c.project(pose.markers[k]).unwrap_or(DVec2::NAN));
@@ -520,21 +616,34 @@ impl WandRenderer {
                 view.accumulate(s == 0);
             }
         }
-        let view = &mut self.views[c];
-        let img = if k > 1 {
-            view.average(k);
-            &view.acc
-        } else {
-            &view.rgb
-        };
+        if k > 1 {
+            self.views[c].average(k);
+        }
         if let Some(n) = &mut self.noise {
             n.reseed(
                 raster::mix(&[self.spec.seed, 0x3a4d, frame as u64, c as u64]),
                 c as u64,
             );
         }
-        yuyv::to_yuyv(img, None, self.noise.as_mut(), out);
+        let grade = grade(&self.spec, &self.vignette, c, frame);
+        let view = &self.views[c];
+        let img = if k > 1 { &view.acc } else { &view.rgb };
+        yuyv::to_yuyv(img, grade.as_ref(), self.noise.as_mut(), out);
     }
+}
+
+/// Camera `c`'s grading of `frame` (`None` for ideal cameras).
+fn grade<'a>(
+    spec: &WandSpec,
+    vignette: &'a [f32],
+    c: usize,
+    frame: usize,
+) -> Option<yuyv::Grade<'a>> {
+    let seconds = frame as f64 / f64::from(spec.fps.max(1));
+    (!spec.response.is_ideal()).then(|| yuyv::Grade {
+        vignette,
+        gains: spec.response.gains_at(c, seconds),
+    })
 }
 
 /// The stick, the hand and the forearm (the balls are drawn as markers).
@@ -586,7 +695,7 @@ fn config_toml(spec: &WandSpec, colors: [[u8; 3]; 2]) -> String {
     }
     let _ = write!(
         s,
-        "[wand]\nlength = {LENGTH:?}\ncolors = [\"{}\", \"{}\"]\n",
+        "[wand]\nlength = {LENGTH:?}\nball_diameter = {BALL_DIAMETER:?}\ncolors = [\"{}\", \"{}\"]\n",
         hex(colors[0]),
         hex(colors[1])
     );
