@@ -90,6 +90,7 @@ fn assert_within(e: &[CameraError; 2], scale: f64) {
 fn calibrate_in_memory(spec: &WandSpec) -> Calibration {
     let params = WandParams {
         length: wand::LENGTH,
+        ball_diameter: wand::BALL_DIAMETER,
         focal_px: None,
         min_hold_frames: calib::MIN_HOLD_FRAMES,
     };
@@ -461,4 +462,256 @@ fn measure_side_light() {
     let c = calibrate_in_memory(&spec);
     let e = errors(&c.stereo, &spec.true_calibration());
     print("side light, 300 frames", &c, &e);
+}
+
+/// One case of the measurement matrix, from `rig/size/light/room[/nN][/bN][/sN][/fN]`:
+/// rig a [`WandRig::named`] name; size `640` or `320`; light `front` or `side`; room
+/// `empty`, `room` (furniture and distractors of the wand's colours) or `webcams` (the
+/// distractors and the person scenes' webcam response); then optional noise (DN), blur
+/// sub-frames, seed and frames.
+fn parse_case(case: &str) -> WandSpec {
+    let parts: Vec<&str> = case.split('/').collect();
+    let rig = WandRig::named(parts[0]).unwrap_or_else(|| panic!("rig {case}"));
+    let mut spec = wand::preset().with_rig(rig);
+    match parts.get(1).copied().unwrap_or("640") {
+        "640" => {}
+        "320" => spec = spec.with_size(320, 240),
+        s => panic!("size {s}"),
+    }
+    match parts.get(2).copied().unwrap_or("front") {
+        "front" => {}
+        "side" => spec = spec.with_lighting(scene::Lighting::Side),
+        s => panic!("light {s}"),
+    }
+    let room = scene::RoomObjects {
+        furniture: true,
+        distractors: true,
+        pole: false,
+    };
+    match parts.get(3).copied().unwrap_or("empty") {
+        "empty" => {}
+        "room" => spec = spec.with_room(room),
+        "webcams" => spec = spec.with_room(room).with_response(scene::Response::WEBCAMS),
+        s => panic!("room {s}"),
+    }
+    for p in parts.iter().skip(4) {
+        let (k, v) = p.split_at(1);
+        let v: f64 = v.parse().unwrap_or_else(|_| panic!("{p} in {case}"));
+        spec = match k {
+            "n" => spec.with_noise(v),
+            "b" => spec.with_blur(v as u32),
+            "s" => spec.with_seed(v as u64),
+            "f" => spec.with_frames(v as usize),
+            "c" => WandSpec {
+                clutter: v != 0.0,
+                ..spec
+            },
+            "e" => spec.with_exposure(v),
+            _ => panic!("{p} in {case}"),
+        };
+    }
+    spec
+}
+
+/// Per frame: the truth and the detections, rendered in memory.
+fn detect_with_truth(spec: &WandSpec) -> (Vec<FrameBalls>, Vec<wand::WandTruth>) {
+    let mut r = WandRenderer::new(spec);
+    let (w, h) = (spec.width, spec.height);
+    let mut d = [
+        BallDetector::new(w, h, r.colors()),
+        BallDetector::new(w, h, r.colors()),
+    ];
+    let len = frame_len(w, h);
+    let (mut l, mut rt) = (vec![0u8; len], vec![0u8; len]);
+    let mut truth = Vec::with_capacity(spec.frames);
+    let frames = (0..spec.frames)
+        .map(|f| {
+            r.render(f, &mut l, &mut rt);
+            truth.push(r.truth(f));
+            let fl = YuyvFrame::new_checked(&l[..], w, h).unwrap();
+            let fr = YuyvFrame::new_checked(&rt[..], w, h).unwrap();
+            FrameBalls {
+                views: [d[0].detect(&fl), d[1].detect(&fr)],
+                missing: [false; 2],
+            }
+        })
+        .collect();
+    (frames, truth)
+}
+
+/// Detection errors against the truth where a ball is wholly visible and is its colour's
+/// only candidate: mean vector and RMS (pixels) over the waving and over the hold, per
+/// camera and ball for the hold.
+fn detection_errors(spec: &WandSpec, frames: &[FrameBalls], truth: &[wand::WandTruth]) -> String {
+    let hold_from = spec.frames - spec.hold_frames;
+    let (mut moving, mut hold) = (
+        Vec::new(),
+        [[Vec::new(), Vec::new()], [Vec::new(), Vec::new()]],
+    );
+    for (i, (f, t)) in frames.iter().zip(truth).enumerate() {
+        for k in 0..2 {
+            let (px, vis) = if k == 0 {
+                (t.left, t.left_visible)
+            } else {
+                (t.right, t.right_visible)
+            };
+            for b in 0..2 {
+                let c = &f.views[k].balls[b];
+                if c.len() != 1 || f.views[k].regions[b] != 1 || vis[b] < 0.999 || c[0].at_border {
+                    continue;
+                }
+                let e = c[0].centre - px[b];
+                if i >= hold_from {
+                    hold[k][b].push(e);
+                } else {
+                    moving.push(e);
+                }
+            }
+        }
+    }
+    let stats = |v: &[glam::DVec2]| {
+        let n = v.len().max(1) as f64;
+        let m = v.iter().copied().sum::<glam::DVec2>() / n;
+        let rms = (v.iter().map(|e| e.length_squared()).sum::<f64>() / n).sqrt();
+        (m, rms, v.len())
+    };
+    let (m, rms, n) = stats(&moving);
+    let mut s = format!(
+        "detection waving: n {n} mean ({:+.3}, {:+.3}) rms {:.3} px; hold means",
+        m.x, m.y, rms
+    );
+    for (k, cam) in hold.iter().enumerate() {
+        for (b, v) in cam.iter().enumerate() {
+            let (m, _, n) = stats(v);
+            s += &format!(
+                " {}{} ({:+.3}, {:+.3}; {n})",
+                ["L", "R"][k],
+                ["lo", "up"][b],
+                m.x,
+                m.y
+            );
+        }
+    }
+    s
+}
+
+/// Median 3D distance (mm) between points of the person's volume triangulated with `got`
+/// from their exact projections under `want` (both in the same world frame): tracking's
+/// error from the calibration alone.
+fn triangulation_median(got: &StereoCalibration, want: &StereoCalibration) -> f64 {
+    let world = |p: DVec3| p; // the hold frame: origin at the lower ball, about 1 m up
+    let mut d = Vec::new();
+    for i in 0..9 {
+        for j in 0..9 {
+            for k in 0..5 {
+                let p = world(DVec3::new(
+                    -0.8 + 0.2 * i as f64,
+                    -0.4 + 0.15 * j as f64,
+                    -0.3 + 0.15 * k as f64,
+                ));
+                let (Some(l), Some(r)) = (want.left.project(p), want.right.project(p)) else {
+                    continue;
+                };
+                if let Ok(t) = got.triangulate(l, r, f64::INFINITY) {
+                    d.push(t.point.distance(p) * 1e3);
+                }
+            }
+        }
+    }
+    median(&mut d)
+}
+
+#[test]
+fn distractors_of_the_wand_colours_are_never_taken_for_a_ball() {
+    // The cheap hard variant: 320x240, lit from the side, the room's furniture and its
+    // distractors of the balls' colours (a crimson rug, a pink poster, a cushion and a
+    // ball of the upper ball's colour and size on a stand at hand height); 200 frames.
+    // Every frame used must have both balls where they really are (the heavier variants
+    // and their calibration errors: `measure_matrix`, README).
+    let spec = parse_case("presets/320/side/room/f200")
+        .with_hold_frames(40)
+        .with_exposure(0.25);
+    let (frames, truth) = detect_with_truth(&spec);
+    let r = calib::resolve(&frames, spec.width, wand::LENGTH, wand::BALL_DIAMETER).unwrap();
+    let mut used = 0;
+    let mut errs = Vec::new();
+    for (i, (o, t)) in r.track.iter().zip(&truth).enumerate() {
+        let Some(o) = o else { continue };
+        used += 1;
+        for b in 0..2 {
+            for (k, want) in [t.left[b], t.right[b]].into_iter().enumerate() {
+                let e = o[k][b].distance(want);
+                errs.push(e);
+                // The truth is the ball at the frame's instant, the detection the middle
+                // of its smear (up to a few pixels at this speed); another region would
+                // be a ball's diameter and more away.
+                assert!(e < 5.0, "frame {i} camera {k} ball {b}: {e:.2} px off");
+            }
+        }
+    }
+    errs.sort_by(f64::total_cmp);
+    eprintln!(
+        "used {used} of {}; {:?}; error median {:.3} px, 90 % {:.3}, max {:.3}",
+        frames.len(),
+        r.rejected,
+        errs[errs.len() / 2],
+        errs[errs.len() * 9 / 10],
+        errs[errs.len() - 1]
+    );
+    // Measured: 157 of 200 used (16 a ball missing, 20 ambiguous, 7 at the border), the
+    // largest error 3.1 px (a smeared ball; before the pairs were checked for reach, a
+    // region 25 px from the ball).
+    assert!(used >= 120, "{used} frames used; {:?}", r.rejected);
+    assert!(
+        r.rejected.ambiguous > 0,
+        "the room makes some frames ambiguous"
+    );
+}
+
+#[test]
+#[ignore = "measurement matrix: CALIB_CASES=\"presets/640/front/empty,wide/320/side/room/n3\" \
+            (see parse_case); run with --release --ignored --nocapture"]
+fn measure_matrix() {
+    let cases = std::env::var("CALIB_CASES").unwrap_or_else(|_| {
+        "presets/640/front/empty,presets/320/front/empty,presets/640/side/empty,\
+         presets/640/front/room,wide/640/front/empty,long/640/front/empty,\
+         high/640/front/empty,distorted/640/front/empty,rolled/640/front/empty"
+            .into()
+    });
+    for case in cases.split(',').map(str::trim).filter(|c| !c.is_empty()) {
+        let spec = parse_case(case);
+        let (frames, truth) = detect_with_truth(&spec);
+        let params = WandParams {
+            length: wand::LENGTH,
+            ball_diameter: wand::BALL_DIAMETER,
+            focal_px: None,
+            min_hold_frames: calib::MIN_HOLD_FRAMES,
+        };
+        let t = std::time::Instant::now();
+        let got = calib::calibrate(&frames, spec.width, spec.height, &params);
+        let secs = t.elapsed().as_secs_f64();
+        eprintln!("== {case}");
+        eprintln!("  {}", detection_errors(&spec, &frames, &truth));
+        match got {
+            Err(e) => eprintln!("  FAILED: {e}"),
+            Ok(c) => {
+                let want = spec.true_calibration();
+                let e = errors(&c.stereo, &want);
+                print(&format!("  calibrated in {secs:.2} s"), &c, &e);
+                let r = &c.report;
+                eprintln!(
+                    "  rejected {:?}; triangulation median {:.2} mm; hold tilt {:.1} deg; sd fx {:.2} cx {:.2} cy {:.2} px",
+                    r.rejected,
+                    triangulation_median(&c.stereo, &want),
+                    r.hold_tilt_deg,
+                    r.sd[0][0],
+                    r.sd[0][2],
+                    r.sd[0][3],
+                );
+                for w in &r.warnings {
+                    eprintln!("  warning: {w}");
+                }
+            }
+        }
+    }
 }
