@@ -550,20 +550,20 @@ fn detection_errors(spec: &WandSpec, frames: &[FrameBalls], truth: &[wand::WandT
         [[Vec::new(), Vec::new()], [Vec::new(), Vec::new()]],
     );
     for (i, (f, t)) in frames.iter().zip(truth).enumerate() {
-        for k in 0..2 {
+        for (k, (view, held)) in f.views.iter().zip(hold.iter_mut()).enumerate() {
             let (px, vis) = if k == 0 {
                 (t.left, t.left_visible)
             } else {
                 (t.right, t.right_visible)
             };
             for b in 0..2 {
-                let c = &f.views[k].balls[b];
-                if c.len() != 1 || f.views[k].regions[b] != 1 || vis[b] < 0.999 || c[0].at_border {
+                let c = &view.balls[b];
+                if c.len() != 1 || view.regions[b] != 1 || vis[b] < 0.999 || c[0].at_border {
                     continue;
                 }
                 let e = c[0].centre - px[b];
                 if i >= hold_from {
-                    hold[k][b].push(e);
+                    held[b].push(e);
                 } else {
                     moving.push(e);
                 }
@@ -639,9 +639,9 @@ fn distractors_of_the_wand_colours_are_never_taken_for_a_ball() {
     for (i, (o, t)) in r.track.iter().zip(&truth).enumerate() {
         let Some(o) = o else { continue };
         used += 1;
-        for b in 0..2 {
-            for (k, want) in [t.left[b], t.right[b]].into_iter().enumerate() {
-                let e = o[k][b].distance(want);
+        for (k, (got, want)) in o.iter().zip([t.left, t.right]).enumerate() {
+            for (b, (got, want)) in got.iter().zip(want).enumerate() {
+                let e = got.distance(want);
                 errs.push(e);
                 // The truth is the ball at the frame's instant, the detection the middle
                 // of its smear (up to a few pixels at this speed); another region would
