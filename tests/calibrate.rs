@@ -542,9 +542,13 @@ fn detect_with_truth(spec: &WandSpec) -> (Vec<FrameBalls>, Vec<wand::WandTruth>)
 
 /// Detection errors against the truth where a ball is wholly visible and is its colour's
 /// only candidate: mean vector and RMS (pixels) over the waving and over the hold, per
-/// camera and ball for the hold.
+/// camera and ball for the hold; over the waving also the mean error toward the other ball
+/// (a bias there changes the wand's apparent length, so the scale and the focal length)
+/// and away from the picture's centre.
 fn detection_errors(spec: &WandSpec, frames: &[FrameBalls], truth: &[wand::WandTruth]) -> String {
     let hold_from = spec.frames - spec.hold_frames;
+    let centre = glam::DVec2::new(f64::from(spec.width), f64::from(spec.height)) / 2.0;
+    let (mut along, mut radial) = (0.0, 0.0);
     let (mut moving, mut hold) = (
         Vec::new(),
         [[Vec::new(), Vec::new()], [Vec::new(), Vec::new()]],
@@ -566,6 +570,8 @@ fn detection_errors(spec: &WandSpec, frames: &[FrameBalls], truth: &[wand::WandT
                     held[b].push(e);
                 } else {
                     moving.push(e);
+                    along += e.dot((px[1 - b] - px[b]).normalize_or_zero());
+                    radial += e.dot((px[b] - centre).normalize_or_zero());
                 }
             }
         }
@@ -577,9 +583,15 @@ fn detection_errors(spec: &WandSpec, frames: &[FrameBalls], truth: &[wand::WandT
         (m, rms, v.len())
     };
     let (m, rms, n) = stats(&moving);
+    let nf = n.max(1) as f64;
     let mut s = format!(
-        "detection waving: n {n} mean ({:+.3}, {:+.3}) rms {:.3} px; hold means",
-        m.x, m.y, rms
+        "detection waving: n {n} mean ({:+.3}, {:+.3}) rms {:.3} px, toward the other ball \
+         {:+.3}, outward {:+.3}; hold means",
+        m.x,
+        m.y,
+        rms,
+        along / nf,
+        radial / nf
     );
     for (k, cam) in hold.iter().enumerate() {
         for (b, v) in cam.iter().enumerate() {
