@@ -136,6 +136,47 @@ fn overlay_dumps_and_plot_samples_allocate_nothing_per_frame() {
     run.finish().unwrap();
 }
 
+/// From the first frame on a furnished room at 320x240: the T-pose search over both views
+/// (with the room's distractors as candidates), the start, every frame's validation with
+/// its rejections, and the epipolar and arm-model recoveries allocate nothing either.
+#[test]
+fn start_validation_and_recovery_allocate_nothing() {
+    let dir = common::temp_dir("no-alloc-room");
+    let spec = scene::preset("room")
+        .expect("room preset")
+        .with_size(320, 240)
+        .with_frames(120);
+    let config = scene::write_recording(&spec, &dir).unwrap();
+    let mut run = Run::start(&TrackOptions::new(config), &mut std::io::sink()).unwrap();
+    ON.with(|on| on.set(true));
+    let mut frames = 0;
+    while run.step().unwrap() {
+        frames += 1;
+    }
+    ON.with(|on| on.set(false));
+    let allocations = COUNT.with(|c| c.get());
+    let s = run.summary();
+    let recoveries: u64 = s.markers.iter().map(|m| m.recoveries).sum();
+    let rejected: u64 = s
+        .markers
+        .iter()
+        .map(|m| m.rejected.iter().sum::<u64>())
+        .sum();
+    println!(
+        "{frames} frames from the first, started at {:?}, {recoveries} recoveries, \
+         {rejected} rejected marker-frames, {allocations} allocations",
+        s.started_at
+    );
+    assert_eq!(frames, 120);
+    assert!(s.started_at.is_some(), "the T-pose was never found");
+    assert!(
+        recoveries >= 1 && rejected >= 1,
+        "no recovery or no rejection counted"
+    );
+    assert_eq!(allocations, 0);
+    run.finish().unwrap();
+}
+
 /// With a browser watching the setup page (`--http`), the tracking thread still allocates
 /// nothing per frame: drawing the views into the slot and writing the state JSON go into
 /// preallocated buffers. (Before, about 18 allocations per frame: the names' JSON escaping
