@@ -250,6 +250,26 @@ fn dance_320() {
     );
 }
 
+/// Another seed of the long preset at 320x240 (other noise, blur and drift draws): where
+/// the hands cross in front of the chest the one behind kept the front ball, and the
+/// front one, lost, had to wait for it (before the depth order of the meeting was kept:
+/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 1.49 %, 0 swaps, longest
+/// wrong run 1 frame.
+#[test]
+#[ignore]
+fn dance_320_seed_2() {
+    let (ours, _) = measure_with(&small("dance").with_seed(2), false);
+    assert_targets(
+        &ours,
+        320,
+        &Targets {
+            lost_percent: 2.0,
+            median_mm: 10.0,
+            ..TARGETS
+        },
+    );
+}
+
 #[test]
 #[ignore]
 fn dance_320_peer() {

@@ -200,6 +200,11 @@ const MERGED_SHARE: f64 = 0.8;
 const ONE_BALL_PX: f64 = 1.5;
 const ONE_BALL_M: f64 = 0.1;
 
+/// Two same-colour markers this near (metres) have their depth order noted.
+const NEAR_M: f64 = 0.3;
+/// A depth order is used for this many frames after it was last seen.
+const FRONT_FRAMES: u64 = 45;
+
 /// Most known distractors kept (see [`Assoc::distractors`]).
 const MAX_DISTRACTORS: usize = 16;
 
@@ -280,6 +285,10 @@ pub struct Assoc {
     /// Balls of a marker colour seen standing in the room at the start: `(group, centre)`.
     distractors: HVec<(usize, DVec3), MAX_DISTRACTORS>,
     memory: [Memory; MAX_MARKERS],
+    /// `front[i][j]`: the last frame (+1; 0 = never) marker `i` was seen in front of
+    /// same-colour marker `j` while the two were near, both triangulated and apart. When
+    /// one later hides the other, this says whose ball is seen.
+    front: [[u64; MAX_MARKERS]; MAX_MARKERS],
     work: [Work; MAX_MARKERS],
     verdicts: [Verdict; MAX_MARKERS],
     frame: u64,
@@ -321,6 +330,7 @@ impl Assoc {
             group: [0; MAX_MARKERS],
             distractors: HVec::new(),
             memory: [Memory::default(); MAX_MARKERS],
+            front: [[0; MAX_MARKERS]; MAX_MARKERS],
             work: [Work::default(); MAX_MARKERS],
             verdicts: [Verdict::SEARCHING; MAX_MARKERS],
             frame: 0,
@@ -1008,7 +1018,35 @@ impl Assoc {
             }
             self.verdicts[i] = v;
         }
+        self.note_depth_order(cal);
         self.refine_model();
+    }
+
+    /// Records which of two near same-colour markers is in front (see `front`).
+    fn note_depth_order(&mut self, cal: &StereoCalibration) {
+        let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+        for i in 0..self.n {
+            for j in 0..self.n {
+                if i == j || self.group[i] != self.group[j] {
+                    continue;
+                }
+                let (Some(a), Some(b)) = (self.verdicts[i].world, self.verdicts[j].world) else {
+                    continue;
+                };
+                let apart = a.distance(b);
+                let r = self.memory[i].radius_m.max(self.memory[j].radius_m);
+                let (da, db) = (a.distance(mid), b.distance(mid));
+                if apart < NEAR_M && apart > 2.0 * r && da + r < db {
+                    self.front[i][j] = self.frame + 1;
+                }
+            }
+        }
+    }
+
+    /// Whether marker `i` was last seen in front of `j` (within [`FRONT_FRAMES`]).
+    pub(super) fn in_front(&self, i: usize, j: usize) -> bool {
+        let (a, b) = (self.front[i][j], self.front[j][i]);
+        a > b && self.frame + 1 - a <= FRONT_FRAMES
     }
 
     /// The first frames after the start measure the segments again (the start may have

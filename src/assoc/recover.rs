@@ -204,6 +204,23 @@ impl Assoc {
                 let Some((lb, rb, pairing)) = found else {
                     continue;
                 };
+                // A sibling whose view sat on the ball taken is behind it.
+                for (b, side) in [(lb, Side::Left), (rb, Side::Right)] {
+                    let t = match side {
+                        Side::Left => &*left,
+                        Side::Right => &*right,
+                    };
+                    if let Some(j) = b.and_then(|b| self.claimant(i, side, t, &b)) {
+                        self.work[j].accepted = false;
+                        self.work[j].est = None;
+                        self.work[j].reason = Some(super::Reason::Hidden);
+                        for s in [Side::Left, Side::Right] {
+                            if self.work[j].live[s.index()] {
+                                self.veto(j, s, left, right);
+                            }
+                        }
+                    }
+                }
                 if let (Some(b), Some(f)) = (lb, lf) {
                     left.respawn(i, &b, f, true);
                 }
@@ -232,7 +249,12 @@ impl Assoc {
 
     /// Whether region `b` of group `g` in `side` holds another live marker's view.
     fn claimed(&self, i: usize, side: Side, t: &CameraTracker, b: &Blob) -> bool {
-        (0..self.n).any(|j| {
+        self.claimant(i, side, t, b).is_some()
+    }
+
+    /// The live same-colour marker whose view in `side` is in region `b`, if any.
+    fn claimant(&self, i: usize, side: Side, t: &CameraTracker, b: &Blob) -> Option<usize> {
+        (0..self.n).find(|&j| {
             j != i
                 && self.work[j].live[side.index()]
                 && t.group_of(j) == t.group_of(i)
@@ -240,6 +262,13 @@ impl Assoc {
                     .position
                     .is_some_and(|p| b.contains_q8(p.x, p.y, 2))
         })
+    }
+
+    /// A region claimed by `j` that lost marker `i` may take: `i` was in front of `j`
+    /// when they met, so the ball both filters met on is `i`'s (`j`'s filter stayed on it
+    /// as `j` went behind, and the same-colour restriction lost `i`'s).
+    fn may_take(&self, i: usize, j: Option<usize>) -> bool {
+        j.is_none_or(|j| self.in_front(i, j))
     }
 
     /// How well a pairing fits marker `i`: `None` if its size, a segment to an accepted
@@ -428,11 +457,13 @@ impl Assoc {
         }
         let mut best: Option<(f64, Blob, Blob, Pairing)> = None;
         for lb in left.blobs(g) {
-            if !lb.is_marker_like() || self.claimed(i, Side::Left, left, lb) {
+            if !lb.is_marker_like() || !self.may_take(i, self.claimant(i, Side::Left, left, lb)) {
                 continue;
             }
             for rb in right.blobs(g) {
-                if !rb.is_marker_like() || self.claimed(i, Side::Right, right, rb) {
+                if !rb.is_marker_like()
+                    || !self.may_take(i, self.claimant(i, Side::Right, right, rb))
+                {
                     continue;
                 }
                 let Some(p) = self.pair(cal, lb, rb) else {
