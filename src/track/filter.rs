@@ -594,7 +594,14 @@ fn most_disk_like(grid: &[u16], window: [i32; 6], radius: i32, near: Point) -> P
 /// `None`, and the weight it held. `None` if it held nothing.
 fn shift(grid: &[u16], window: [i32; 6], kernel: Option<(Point, i32)>) -> Option<(Point, i64)> {
     const SIDE: usize = 2 * MAX_WINDOW as usize + 1;
-    let [xa, y0, xb, y1, ox, oy] = window;
+    let [mut xa, mut y0, mut xb, mut y1, ox, oy] = window;
+    // Only the kernel's bounding box can weigh (the rest is skipped below anyway).
+    if let Some((c, k)) = kernel {
+        let reach = (k + 128 + 255) >> 8;
+        let (cx, cy) = (c.x >> 8, c.y >> 8);
+        (xa, xb) = (xa.max(cx - reach), xb.min(cx + reach + 1));
+        (y0, y1) = (y0.max(cy - reach), y1.min(cy + reach + 1));
+    }
     let (mut sw, mut sx, mut sy) = (0i64, 0i64, 0i64);
     for y in y0..=y1 {
         let g = (y - oy) as usize * SIDE;
