@@ -402,10 +402,8 @@ mod tests {
     fn view(state: MarkerState, recovered: bool, u: f64) -> MarkerView {
         MarkerView {
             state,
-            position: (state == MarkerState::Tracked).then_some(crate::track::Point {
-                x: (u * 256.0) as i32,
-                y: 100 * 256,
-            }),
+            position: (state == MarkerState::Tracked)
+                .then_some(crate::track::Point::from_f64(u, 100.0)),
             recovered,
             ..MarkerView::UNKNOWN
         }

@@ -931,7 +931,7 @@ impl Assoc {
                         continue;
                     };
                     let reach = (t.views()[i].radius.max(t.views()[j].radius) as i64) * 3 / 4;
-                    if q.dist2(p.x, p.y) >= reach * reach {
+                    if q.dist2(p) >= reach * reach {
                         continue;
                     }
                     // `i` is hidden if it is farther from this camera than `j`, or if only

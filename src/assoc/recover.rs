@@ -9,7 +9,7 @@ use crate::body::{Near, PointEstimate, Shell, STEREO_SIGMAS};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
 use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN};
-use crate::track::{CameraTracker, Point};
+use crate::track::{floor_px, CameraTracker, Point, Q8};
 
 /// A region's ball radius may be this factor off the marker's own (measured at the start):
 /// a region may be a partly hidden ball, or two touching ones.
@@ -236,9 +236,7 @@ impl Assoc {
             j != i
                 && self.work[j].live[side.index()]
                 && t.group_of(j) == t.group_of(i)
-                && t.views()[j]
-                    .position
-                    .is_some_and(|p| b.contains_q8(p.x, p.y, 2))
+                && t.views()[j].position.is_some_and(|p| b.contains(p, 2))
         })
     }
 
@@ -310,10 +308,10 @@ impl Assoc {
             area: ((ra as f64 / 256.0).powi(2) * std::f64::consts::PI) as u32,
             cx: pa.x,
             cy: pa.y,
-            min_x: (pa.x - ra) >> 8,
-            min_y: (pa.y - ra) >> 8,
-            max_x: (pa.x + ra) >> 8,
-            max_y: (pa.y + ra) >> 8,
+            min_x: floor_px(pa.x - Q8::from_bits(ra)),
+            min_y: floor_px(pa.y - Q8::from_bits(ra)),
+            max_x: floor_px(pa.x + Q8::from_bits(ra)),
+            max_y: floor_px(pa.y + Q8::from_bits(ra)),
         };
         let mut best: Option<(f64, Blob, Pairing)> = None;
         for b in tl.blobs(g) {
@@ -372,23 +370,23 @@ impl Assoc {
         let radius_m = self.memory[i].radius_m.max(self.params.ball_radius_m);
         let r_px = cam.fx * radius_m / z;
         let disk = std::f64::consts::PI * r_px * r_px;
-        let (qx, qy) = ((q.x * 256.0) as i32, (q.y * 256.0) as i32);
+        let at = Point::from_f64(q.x, q.y);
         let g = self.group[i];
         let region = lost.blobs(g).iter().find(|b| {
             b.area as f64 >= 2.0 * disk
-                && b.contains_q8(qx, qy, 1)
+                && b.contains(at, 1)
                 && !self.claimed(i, anchor.other(), lost, b)
         })?;
         let _ = region;
         let ri = r_px.round() as i32;
         let seed = Blob {
             area: disk.round().max(1.0) as u32,
-            cx: qx,
-            cy: qy,
-            min_x: (qx >> 8) - ri,
-            min_y: (qy >> 8) - ri,
-            max_x: (qx >> 8) + ri,
-            max_y: (qy >> 8) + ri,
+            cx: at.x,
+            cy: at.y,
+            min_x: floor_px(at.x) - ri,
+            min_y: floor_px(at.y) - ri,
+            max_x: floor_px(at.x) + ri,
+            max_y: floor_px(at.y) + ri,
         };
         let u = cal.uncertainty(x, self.params.pixel_sigma);
         Some((
@@ -461,7 +459,7 @@ impl Assoc {
                 if !b.is_marker_like() || self.claimed(i, side, t, b) {
                     continue;
                 }
-                let at = Point { x: b.cx, y: b.cy };
+                let at = b.centre();
                 let Some((seed, p)) = self.inside_region(i, side, at, other, cal) else {
                     continue;
                 };

@@ -9,7 +9,7 @@ use crate::body::{BodyModel, PointEstimate, HUMAN};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
 use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN};
-use crate::track::{CameraTracker, MAX_MARKERS};
+use crate::track::{CameraTracker, Point, MAX_MARKERS};
 
 /// Most 3D candidates kept per colour group (the cheapest).
 pub(super) const MAX_CANDIDATES: usize = 32;
@@ -29,8 +29,8 @@ const START_RADIUS_FACTOR: (f64, f64) = (0.4, 2.5);
 #[derive(Clone, Debug, Default)]
 pub(super) struct StartState {
     streak: u32,
-    /// Each marker's region centres (left, right) in the last attempt, Q8 px.
-    last: [Option<[(i32, i32); 2]>; MAX_MARKERS],
+    /// Each marker's region centres (left, right) in the last attempt.
+    last: [Option<[Point; 2]>; MAX_MARKERS],
     pub(super) models: HVec<BodyModel, 16>,
     /// Frames measured after the start (see [`super::MODEL_FRAMES`]).
     pub(super) refined: u32,
@@ -70,7 +70,7 @@ impl Assoc {
 
     /// The 3D point two regions (left, right) of one colour make, if they can be one ball.
     pub(super) fn pair(&self, cal: &StereoCalibration, l: &Blob, r: &Blob) -> Option<Pairing> {
-        let q = |b: &Blob| glam::DVec2::new(b.cx as f64 / 256.0, b.cy as f64 / 256.0);
+        let q = |b: &Blob| super::px(b.centre());
         let limit = self.pairing_limit_px();
         let t = cal.triangulate(q(l), q(r), limit).ok()?;
         in_depth_range(cal, t.point)?;
@@ -163,18 +163,17 @@ impl Assoc {
                 left.blobs(g)[c.left as usize],
                 right.blobs(g)[c.right as usize],
             );
-            [(l.cx, l.cy), (r.cx, r.cy)]
+            [l.centre(), r.centre()]
         };
         let same = (0..self.n).all(|i| match (found[i], self.start.last[i]) {
             (Some((c, _)), Some(last)) => {
                 let now = centres(&c);
                 let g = c.group as usize;
                 let radius = blob_radius_px(&left.blobs(g)[c.left as usize]);
-                let limit = (CONFIRM_MOVE.0 + CONFIRM_MOVE.1 * radius) * 256.0;
-                now.iter().zip(last).all(|(a, b)| {
-                    let (dx, dy) = ((a.0 - b.0) as f64, (a.1 - b.1) as f64);
-                    dx.hypot(dy) <= limit
-                })
+                let limit = CONFIRM_MOVE.0 + CONFIRM_MOVE.1 * radius;
+                now.iter()
+                    .zip(last)
+                    .all(|(a, b)| (a.u() - b.u()).hypot(a.v() - b.v()) <= limit)
             }
             // A marker left out of the layout both times.
             (None, None) => self.role[i].is_some(),

@@ -222,7 +222,7 @@ fn a_view_on_a_distractor_is_rejected_and_recovered_on_the_epipolar_line() {
             .right
             .blobs(2)
             .iter()
-            .find(|b| b.contains_q8((p.x * 256.0) as i32, (p.y * 256.0) as i32, 1))
+            .find(|b| b.contains(Point::from_f64(p.x, p.y), 1))
             .unwrap();
         (f, b)
     };

@@ -166,7 +166,7 @@ impl BallDetector {
             &mut self.blobs,
         );
         let blobs = std::mem::take(&mut self.blobs);
-        let coarse = |b: &Blob| DVec2::new(f64::from(b.cx), f64::from(b.cy)) / 256.0;
+        let coarse = |b: &Blob| DVec2::new(b.centre().u(), b.centre().v());
         for c in 0..2 {
             for blob in blobs[c].iter().filter(|b| b.is_marker_like()) {
                 out.regions[c] = out.regions[c].saturating_add(1);
@@ -251,7 +251,7 @@ impl BallDetector {
         };
         // Start from the region's own (grid-coarse) centroid and area.
         let start = Disk {
-            centre: DVec2::new(f64::from(b.cx) / 256.0, f64::from(b.cy) / 256.0),
+            centre: DVec2::new(b.centre().u(), b.centre().v()),
             radius: (f64::from(b.area) / std::f64::consts::PI).sqrt().max(1.5),
             smear_px: 0.0,
         };

@@ -88,7 +88,8 @@ pub struct Overlay {
 
 /// Marker `i`'s tracked position in whole pixels (Q8 rounded).
 fn pixel(p: track::Point) -> Point {
-    Point::new((p.x + 128) >> 8, (p.y + 128) >> 8)
+    let (x, y) = p.pixel();
+    Point::new(x, y)
 }
 
 impl Overlay {

@@ -994,8 +994,8 @@ pub fn check_markers<T: AsRef<[u8]>>(
                 .map(|g| {
                     g.iter()
                         .map(|b| Spot {
-                            u: b.cx as f64 / 256.0,
-                            v: b.cy as f64 / 256.0,
+                            u: b.centre().u(),
+                            v: b.centre().v(),
                             area: b.area as f64,
                             compact: b.is_marker_like(),
                         })

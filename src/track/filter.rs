@@ -6,7 +6,7 @@ use rand::RngCore;
 use rand_pcg::Pcg32;
 
 use super::noise::noise4;
-use super::{CameraTracker, MarkerState, MarkerTrack, MarkerView, Point, MAX_MARKERS};
+use super::{CameraTracker, MarkerState, MarkerTrack, MarkerView, Point, MAX_MARKERS, Q8};
 use crate::color::RegionTable;
 use crate::frame::YuyvFrame;
 
@@ -69,15 +69,17 @@ impl CameraTracker {
             // Pixels outside the group's colour region (the quantised table says so; beyond
             // ~region_sigmas σ, where eq. (1) is under 4 % of its peak) weigh 0 without the
             // HSV conversion.
-            let mut lk = match frame.ycbcr((pt.x + 128) >> 8, (pt.y + 128) >> 8) {
+            let at = Point::from_bits(pt.x, pt.y);
+            let (ux, uy) = at.pixel();
+            let mut lk = match frame.ycbcr(ux, uy) {
                 Some(px) if table.lookup(px[0], px[1], px[2]) & bit != 0 => {
                     m.model.likelihood(px) as u32
                 }
                 _ => 0,
             };
             if lk != 0 && !siblings.is_empty() {
-                let d_own = own.dist2(pt.x, pt.y);
-                if siblings.iter().any(|s| s.dist2(pt.x, pt.y) < d_own) {
+                let d_own = own.dist2(at);
+                if siblings.iter().any(|s| s.dist2(at) < d_own) {
                     lk = 0;
                 }
             }
@@ -99,15 +101,13 @@ impl CameraTracker {
             sx += pt.x as i64 * w as i64;
             sy += pt.y as i64 * w as i64;
         }
-        let centroid = Point {
-            x: div_round(sx, sum as i64) as i32,
-            y: div_round(sy, sum as i64) as i32,
-        };
+        let centroid = Point::from_bits(
+            div_round(sx, sum as i64) as i32,
+            div_round(sy, sum as i64) as i32,
+        );
         let n_i = m.particles.len() as i64;
-        let predicted = Point {
-            x: div_round(px_sum, n_i) as i32,
-            y: div_round(py_sum, n_i) as i32,
-        };
+        let predicted =
+            Point::from_bits(div_round(px_sum, n_i) as i32, div_round(py_sum, n_i) as i32);
         let region = if m.p.refine {
             refine(m, table, frame, centroid, predicted, own, &siblings)
         } else {
@@ -123,7 +123,10 @@ impl CameraTracker {
         if region.merged {
             // The particles spread over the whole region of the colour; keep them on the
             // ball the disk fit found.
-            let (dx, dy) = (position.x - centroid.x, position.y - centroid.y);
+            let (dx, dy) = (
+                (position.x - centroid.x).to_bits(),
+                (position.y - centroid.y).to_bits(),
+            );
             for pt in m.particles.iter_mut() {
                 pt.x += dx;
                 pt.y += dy;
@@ -229,10 +232,10 @@ fn refine<T: AsRef<[u8]>>(
     let disk = (m.radius_q8 >> 8).max(1);
     let r = ((m.radius_q8 * 3 / 2) >> 8).clamp(1, MAX_WINDOW - 3) + 3;
     let ring_in = (disk + 2).min(r);
-    let (cx, cy) = ((c.x + 128) >> 8, (c.y + 128) >> 8);
+    let (cx, cy) = c.pixel();
     // The window holds both the estimate and last frame's position (the disk fit starts
     // there when the particles drifted into a region of the colour).
-    let (px, py) = ((previous.x + 128) >> 8, (previous.y + 128) >> 8);
+    let (px, py) = previous.pixel();
     let gap = (((px - cx).pow(2) + (py - cy).pow(2)) as u32).isqrt() as i32;
     let (wx, wy) = ((cx + px) / 2, (cy + py) / 2);
     let rw = (r + (gap + 1) / 2 + 1).min(MAX_WINDOW);
@@ -276,9 +279,9 @@ fn refine<T: AsRef<[u8]>>(
                 continue;
             }
             if !siblings.is_empty() {
-                let (qx, qy) = (x << 8, y << 8);
-                let d_own = c.dist2(qx, qy);
-                if siblings.iter().any(|s| s.dist2(qx, qy) < d_own) {
+                let q = Point::from_px(x, y);
+                let d_own = c.dist2(q);
+                if siblings.iter().any(|s| s.dist2(q) < d_own) {
                     continue;
                 }
             }
@@ -342,10 +345,7 @@ fn refine<T: AsRef<[u8]>>(
         held = w;
     }
     if held * 10 < disk_w * 4 {
-        centre = Point {
-            x: cx << 8,
-            y: cy << 8,
-        };
+        centre = Point::from_px(cx, cy);
         if let Some((whole, _)) = shift(&grid, window, None) {
             centre = whole;
         }
@@ -392,7 +392,7 @@ fn refine<T: AsRef<[u8]>>(
         let g = (y - oy) as usize * SIDE;
         for x in xa..=xb {
             let w = grid[g + (x - ox) as usize];
-            if w != OUTSIDE && w >= 128 && centre.dist2(x << 8, y << 8) <= reach * reach {
+            if w != OUTSIDE && w >= 128 && centre.dist2_px(x, y) <= reach * reach {
                 area += 1;
             }
         }
@@ -456,7 +456,7 @@ fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point
     let (ring_lo, ring_hi) = ((radius + 384) as i64, (radius + 896) as i64);
     let reach = ((ring_hi + 255) >> 8) as i32;
     let score = |c: Point| -> (i64, u8, u8) {
-        let (cx, cy) = ((c.x + 128) >> 8, (c.y + 128) >> 8);
+        let (cx, cy) = c.pixel();
         let (mut inside, mut n_in, mut ring, mut n_ring) = (0i64, 0i64, 0i64, 0i64);
         for y in (cy - reach).max(y0)..=(cy + reach).min(y1) {
             let g = (y - oy) as usize * SIDE;
@@ -465,7 +465,7 @@ fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point
                 if w == OUTSIDE {
                     continue;
                 }
-                let d = c.dist2(x << 8, y << 8);
+                let d = c.dist2_px(x, y);
                 if d <= r_in * r_in {
                     inside += w as i64;
                     n_in += 1;
@@ -497,8 +497,8 @@ fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point
                 (-1, -1),
             ] {
                 let c = Point {
-                    x: best.x + dx * step,
-                    y: best.y + dy * step,
+                    x: best.x + Q8::from_bits(dx * step),
+                    y: best.y + Q8::from_bits(dy * step),
                 };
                 let (s, f, h) = score(c);
                 if s > best_s {
@@ -553,7 +553,7 @@ fn most_disk_like(grid: &[u16], window: [i32; 6], radius: i32, near: Point) -> P
     let inner = (radius * 7 / 10) >> 8; // half side of the square in the disk
     let outer_in = (radius + 384) >> 8;
     let outer = (radius + 896 + 255) >> 8;
-    let (nx, ny) = ((near.x + 128) >> 8, (near.y + 128) >> 8);
+    let (nx, ny) = near.pixel();
     let mut best = (i64::MIN, near);
     for y in 0..h as i32 {
         for x in 0..w as i32 {
@@ -575,13 +575,7 @@ fn most_disk_like(grid: &[u16], window: [i32; 6], radius: i32, near: Point) -> P
             let r2 = ((radius >> 8) as i64 + 3).pow(2);
             let score = si * 1024 / ci - ring - 256 * 1024 * d2 / (r2 * 8);
             if score > best.0 {
-                best = (
-                    score,
-                    Point {
-                        x: px << 8,
-                        y: py << 8,
-                    },
-                );
+                best = (score, Point::from_px(px, py));
             }
         }
     }
@@ -607,7 +601,7 @@ fn shift(grid: &[u16], window: [i32; 6], kernel: Option<(Point, i32)>) -> Option
             let w = match kernel {
                 None => w,
                 Some((c, k)) => {
-                    let d = c.dist2(x << 8, y << 8);
+                    let d = c.dist2_px(x, y);
                     let (lo, hi) = ((k - 128) as i64, (k + 128) as i64);
                     if d >= hi * hi {
                         continue;
@@ -625,10 +619,10 @@ fn shift(grid: &[u16], window: [i32; 6], kernel: Option<(Point, i32)>) -> Option
     }
     (sw > 0).then(|| {
         (
-            Point {
-                x: div_round(sx * 256, sw) as i32,
-                y: div_round(sy * 256, sw) as i32,
-            },
+            Point::from_bits(
+                div_round(sx * 256, sw) as i32,
+                div_round(sy * 256, sw) as i32,
+            ),
             sw,
         )
     })

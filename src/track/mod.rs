@@ -60,28 +60,109 @@ pub struct MarkerSpec {
     pub params: MarkerParams,
 }
 
-/// A position in Q8 fixed-point pixels (`x / 256.0` is the pixel coordinate).
+/// A pixel coordinate in Q8 fixed point: 24 integer bits, 8 fractional (1/256 px).
+///
+/// Pixel centres are at integer values. The conversions to and from whole pixels and
+/// floats are here, in one place: [`q8_px`], [`round_px`], [`floor_px`], [`q8_from_f64`]
+/// and [`Point`]'s constructors; every one is the integer operation on the bits that the
+/// traces were recorded with. The particles and the refinement's window loops work on the
+/// raw bits (`to_bits`, the same integers).
+pub type Q8 = fixed::types::I24F8;
+
+/// The Q8 coordinate of whole pixel `px` (`px << 8`, wrapping like the shift).
+#[inline]
+pub const fn q8_px(px: i32) -> Q8 {
+    Q8::from_bits(px << 8)
+}
+
+/// The nearest whole pixel of `q`, ties rounded up: `(q + 128) >> 8` on the bits, so
+/// -0.5 px goes to 0. (`Q8::round` rounds ties away from zero, -0.5 to -1: not used, the
+/// traces depend on this rounding.)
+#[inline]
+pub const fn round_px(q: Q8) -> i32 {
+    (q.to_bits() + 128) >> 8
+}
+
+/// The whole pixel `q` lies in, counting from pixel edges: `q >> 8` on the bits (rounds
+/// towards −∞).
+#[inline]
+pub const fn floor_px(q: Q8) -> i32 {
+    q.to_bits() >> 8
+}
+
+/// The Q8 coordinate of `px` pixels, truncated towards zero: `(px * 256.0) as i32` (Rust's
+/// `as` saturates and takes NaN to 0). `Q8::from_num` would round to the nearest (ties to
+/// even) and panic on NaN.
+#[inline]
+pub fn q8_from_f64(px: f64) -> Q8 {
+    Q8::from_bits((px * 256.0) as i32)
+}
+
+/// A position in Q8 fixed-point pixels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Point {
-    pub x: i32,
-    pub y: i32,
+    pub x: Q8,
+    pub y: Q8,
 }
 
 impl Point {
-    pub fn u(&self) -> f64 {
-        self.x as f64 / 256.0
-    }
-
-    pub fn v(&self) -> f64 {
-        self.y as f64 / 256.0
-    }
-
-    /// Squared distance in Q8 units (i64: cannot overflow for on-frame points).
+    /// The point with raw Q8 bits `x`, `y` (1/256 px).
     #[inline]
-    pub fn dist2(&self, x: i32, y: i32) -> i64 {
-        let dx = (self.x - x) as i64;
-        let dy = (self.y - y) as i64;
+    pub const fn from_bits(x: i32, y: i32) -> Point {
+        Point {
+            x: Q8::from_bits(x),
+            y: Q8::from_bits(y),
+        }
+    }
+
+    /// The centre of whole pixel (`x`, `y`).
+    #[inline]
+    pub const fn from_px(x: i32, y: i32) -> Point {
+        Point {
+            x: q8_px(x),
+            y: q8_px(y),
+        }
+    }
+
+    /// The point at pixel coordinates (`x`, `y`), each truncated towards zero to Q8
+    /// ([`q8_from_f64`]).
+    #[inline]
+    pub fn from_f64(x: f64, y: f64) -> Point {
+        Point {
+            x: q8_from_f64(x),
+            y: q8_from_f64(y),
+        }
+    }
+
+    /// The nearest whole pixel, ties rounded up ([`round_px`]).
+    #[inline]
+    pub const fn pixel(&self) -> (i32, i32) {
+        (round_px(self.x), round_px(self.y))
+    }
+
+    /// The column in pixels (exact: every Q8 value is an f64).
+    pub fn u(&self) -> f64 {
+        self.x.to_num::<f64>()
+    }
+
+    /// The row in pixels (exact).
+    pub fn v(&self) -> f64 {
+        self.y.to_num::<f64>()
+    }
+
+    /// Squared distance to `o` in Q8² units, i.e. (1/256 px)² (i64: cannot overflow for
+    /// on-frame points).
+    #[inline]
+    pub fn dist2(&self, o: Point) -> i64 {
+        let dx = (self.x.to_bits() - o.x.to_bits()) as i64;
+        let dy = (self.y.to_bits() - o.y.to_bits()) as i64;
         dx * dx + dy * dy
+    }
+
+    /// Squared distance to the centre of whole pixel (`x`, `y`), Q8² units.
+    #[inline]
+    pub fn dist2_px(&self, x: i32, y: i32) -> i64 {
+        self.dist2(Point::from_px(x, y))
     }
 }
 
@@ -462,7 +543,7 @@ impl CameraTracker {
         let tracked = m.is_some_and(|m| m.state == MarkerState::Tracked);
         m.filter(|_| tracked)
             .into_iter()
-            .flat_map(|m| m.particles.iter().map(|p| Point { x: p.x, y: p.y }))
+            .flat_map(|m| m.particles.iter().map(|p| Point::from_bits(p.x, p.y)))
     }
 
     /// Where a lost marker was last seen (its position in the last frame it was tracked);
@@ -537,6 +618,30 @@ impl CameraTracker {
 mod tests {
     use super::*;
     use crate::color::rgb_to_ycbcr;
+
+    #[test]
+    fn q8_conversions_keep_the_integer_rounding() {
+        // Ties round up, also below zero (Q8::round would give -1 and -2).
+        assert_eq!(round_px(Q8::from_bits(-128)), 0);
+        assert_eq!(round_px(Q8::from_bits(-384)), -1);
+        assert_eq!(round_px(Q8::from_bits(-129)), -1);
+        assert_eq!(round_px(Q8::from_bits(3 * 256 + 127)), 3);
+        assert_eq!(round_px(Q8::from_bits(3 * 256 + 128)), 4);
+        // The containing pixel rounds down.
+        assert_eq!(floor_px(Q8::from_bits(-1)), -1);
+        assert_eq!(floor_px(Q8::from_bits(5 * 256 + 255)), 5);
+        // Floats truncate towards zero, and NaN and out-of-range values do not panic.
+        assert_eq!(q8_from_f64(-0.3).to_bits(), -76);
+        assert_eq!(q8_from_f64(2.999).to_bits(), 767);
+        assert_eq!(q8_from_f64(f64::NAN).to_bits(), 0);
+        assert_eq!(q8_from_f64(1e12).to_bits(), i32::MAX);
+        let p = Point::from_px(-2, 7);
+        assert_eq!(p, Point::from_bits(-512, 1792));
+        assert_eq!((p.u(), p.v()), (-2.0, 7.0));
+        assert_eq!(p.pixel(), (-2, 7));
+        assert_eq!(Point::from_bits(1, 0).dist2(Point::from_bits(-2, 4)), 25);
+        assert_eq!(p.dist2_px(-1, 7), 256 * 256);
+    }
 
     fn marker(name: &str, color: [u8; 3]) -> MarkerSpec {
         MarkerSpec {

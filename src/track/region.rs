@@ -12,6 +12,7 @@
 
 use heapless::Vec as HVec;
 
+use super::{floor_px, Point, Q8};
 use crate::color::RegionTable;
 use crate::frame::YuyvFrame;
 
@@ -27,9 +28,9 @@ pub struct Blob {
     /// Area in pixels (samples × step²).
     pub area: u32,
     /// Centroid, Q8 pixels.
-    pub cx: i32,
-    pub cy: i32,
-    /// Bounding box in pixels, inclusive.
+    pub cx: Q8,
+    pub cy: Q8,
+    /// Bounding box in whole pixels, inclusive.
     pub min_x: i32,
     pub min_y: i32,
     pub max_x: i32,
@@ -54,9 +55,18 @@ impl Blob {
         w <= 2 * h && h <= 2 * w && (0.45..=0.92).contains(&fill)
     }
 
-    /// Whether a Q8 point lies within the bounding box grown by `margin` pixels.
-    pub fn contains_q8(&self, x: i32, y: i32, margin: i32) -> bool {
-        let (px, py) = (x >> 8, y >> 8);
+    /// The centroid as a point.
+    pub fn centre(&self) -> Point {
+        Point {
+            x: self.cx,
+            y: self.cy,
+        }
+    }
+
+    /// Whether `p` lies within the bounding box grown by `margin` pixels (the pixel
+    /// containing `p`: its coordinates rounded down).
+    pub fn contains(&self, p: Point, margin: i32) -> bool {
+        let (px, py) = (floor_px(p.x), floor_px(p.y));
         px >= self.min_x - margin
             && px <= self.max_x + margin
             && py >= self.min_y - margin
@@ -296,8 +306,8 @@ impl RegionScanner {
             let half = ((step - 1) * 128) as i64;
             let blob = Blob {
                 area,
-                cx: ((a.sx as i64 * 256) / a.n as i64 + half) as i32,
-                cy: ((a.sy as i64 * 256) / a.n as i64 + half) as i32,
+                cx: Q8::from_bits(((a.sx as i64 * 256) / a.n as i64 + half) as i32),
+                cy: Q8::from_bits(((a.sy as i64 * 256) / a.n as i64 + half) as i32),
                 min_x: a.min_x,
                 min_y: a.min_y,
                 max_x: a.max_x,
@@ -374,7 +384,7 @@ mod tests {
         s.scan(&f, &table, 0b11, &[1, 1], &mut out);
         assert_eq!(out[0].len(), 2);
         assert_eq!(out[0][0].area, 24);
-        assert_eq!((out[0][0].cx, out[0][0].cy), (7 * 256 + 128, 2 * 256));
+        assert_eq!(out[0][0].centre(), Point::from_bits(7 * 256 + 128, 2 * 256));
         assert_eq!(out[0][1].area, 8);
         assert_eq!(out[1].len(), 1);
         assert_eq!((out[1][0].min_x, out[1][0].max_x), (24, 27));
@@ -388,8 +398,8 @@ mod tests {
     fn disks_are_marker_like_and_patches_are_not() {
         let blob = |area, w, h| Blob {
             area,
-            cx: 0,
-            cy: 0,
+            cx: Q8::ZERO,
+            cy: Q8::ZERO,
             min_x: 0,
             min_y: 0,
             max_x: w - 1,

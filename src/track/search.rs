@@ -101,13 +101,13 @@ impl CameraTracker {
                 }
                 if let Some(p) = self.views[j].position {
                     let margin = 2 + (self.markers[j].radius_q8 >> 8);
-                    if b.contains_q8(p.x, p.y, margin) {
+                    if b.contains(p, margin) {
                         continue 'blob;
                     }
                 }
             }
             let score = match last {
-                Some((p, _)) => p.dist2(b.cx, b.cy),
+                Some((p, _)) => p.dist2(b.centre()),
                 None => -(b.area as i64),
             };
             if best.is_none_or(|(s, _)| score < s) {
@@ -130,15 +130,19 @@ impl CameraTracker {
         let (vx, vy, vspread) = match last {
             Some((p, at)) if frame > at && frame - at <= VELOCITY_MEMORY_FRAMES => {
                 let gap = (frame - at) as i32;
-                ((blob.cx - p.x) / gap, (blob.cy - p.y) / gap, m.vel_mult)
+                (
+                    (blob.cx - p.x).to_bits() / gap,
+                    (blob.cy - p.y).to_bits() / gap,
+                    m.vel_mult,
+                )
             }
             _ => (0, 0, m.vel_mult),
         };
         for pt in m.particles.iter_mut() {
             let [nx, ny, nvx, nvy] = noise4(&mut self.rng, spread, vspread);
             *pt = Particle {
-                x: blob.cx + nx,
-                y: blob.cy + ny,
+                x: blob.cx.to_bits() + nx,
+                y: blob.cy.to_bits() + ny,
                 vx: vx + nvx,
                 vy: vy + nvy,
             };
@@ -147,10 +151,7 @@ impl CameraTracker {
         self.views[i].recovered = true;
         // The restriction compares against this marker's own previous position: after a
         // respawn that is the region it was found in.
-        self.prev[i] = Some(Point {
-            x: blob.cx,
-            y: blob.cy,
-        });
+        self.prev[i] = Some(blob.centre());
         self.prev_at[i] = frame;
     }
 }
