@@ -579,7 +579,7 @@ impl Assoc {
             let Some(q) = cam.project(x).filter(|_| z > 0.0) else {
                 return false;
             };
-            let r_px = (cam.fx * r_m / z).max(view.radius as f64 / 256.0);
+            let r_px = (cam.fx * r_m / z).max(view.radius.to_num::<f64>());
             g == self.group[i] && px(p).distance(q) < r_px
         })
     }
@@ -930,7 +930,8 @@ impl Assoc {
                     let (Some(p), Some(q)) = (t.views()[i].position, t.views()[j].position) else {
                         continue;
                     };
-                    let reach = (t.views()[i].radius.max(t.views()[j].radius) as i64) * 3 / 4;
+                    let r = t.views()[i].radius.max(t.views()[j].radius);
+                    let reach = (r.to_bits() as i64) * 3 / 4;
                     if q.dist2(p) >= reach * reach {
                         continue;
                     }

@@ -302,16 +302,16 @@ impl Assoc {
             Side::Right => (right, left),
         };
         let pa = ta.views()[i].position?;
-        let ra = ta.views()[i].radius.max(256);
+        let ra = ta.views()[i].radius.max(Q8::ONE);
         // The anchor's view as a region of its own radius at its centre.
         let a = Blob {
-            area: ((ra as f64 / 256.0).powi(2) * std::f64::consts::PI) as u32,
+            area: (ra.to_num::<f64>().powi(2) * std::f64::consts::PI) as u32,
             cx: pa.x,
             cy: pa.y,
-            min_x: floor_px(pa.x - Q8::from_bits(ra)),
-            min_y: floor_px(pa.y - Q8::from_bits(ra)),
-            max_x: floor_px(pa.x + Q8::from_bits(ra)),
-            max_y: floor_px(pa.y + Q8::from_bits(ra)),
+            min_x: floor_px(pa.x - ra),
+            min_y: floor_px(pa.y - ra),
+            max_x: floor_px(pa.x + ra),
+            max_y: floor_px(pa.y + ra),
         };
         let mut best: Option<(f64, Blob, Pairing)> = None;
         for b in tl.blobs(g) {

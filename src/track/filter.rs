@@ -141,7 +141,7 @@ impl CameraTracker {
             recovered,
             recoveries,
             likelihood: (sum / n as u64) as u16,
-            radius: m.radius_q8,
+            radius: Q8::from_bits(m.radius_q8),
             ring: region.ring,
             low: (low * 255 / n) as u8,
         };

@@ -193,7 +193,7 @@ pub struct MarkerView {
     pub likelihood: u16,
     /// Radius of the marker's colour region, Q8 px (its last measured value when not
     /// tracked).
-    pub radius: i32,
+    pub radius: Q8,
     /// How much of the ring around the marker's disk has its colour, 0..=255 (see
     /// the tracker's local region measure): high when the marker sits in a large region of its colour.
     pub ring: u8,
@@ -210,7 +210,7 @@ impl MarkerView {
         recovered: false,
         recoveries: 0,
         likelihood: 0,
-        radius: 0,
+        radius: Q8::ZERO,
         ring: 0,
         low: 255,
     };
