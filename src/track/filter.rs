@@ -592,7 +592,7 @@ fn shift(grid: &[u16], window: [i32; 6], kernel: Option<(Point, i32)>) -> Option
     // Only the kernel's bounding box can weigh (the rest is skipped below anyway).
     if let Some((c, k)) = kernel {
         let reach = (k + 128 + 255) >> 8;
-        let (cx, cy) = (c.x >> 8, c.y >> 8);
+        let (cx, cy) = (super::floor_px(c.x), super::floor_px(c.y));
         (xa, xb) = (xa.max(cx - reach), xb.min(cx + reach + 1));
         (y0, y1) = (y0.max(cy - reach), y1.min(cy + reach + 1));
     }
