@@ -34,6 +34,10 @@ pub struct BenchReport {
     pub full_scan_us: f64,
     /// Frames where phase 2 had work to do (some marker searching or lost).
     pub search_frames: usize,
+    /// One T-pose start attempt (both views scanned whole, pairs, the T-pose search):
+    /// phase 2 in the frames before tracking started.
+    pub start_us: f64,
+    pub start_attempts: usize,
 }
 
 impl std::fmt::Display for BenchReport {
@@ -51,6 +55,11 @@ impl std::fmt::Display for BenchReport {
             self.search_us,
             self.search_frames,
             self.frames * self.repeats
+        )?;
+        writeln!(
+            f,
+            "  of which T-pose start       {:>9.1} us  ({} attempts)",
+            self.start_us, self.start_attempts
         )?;
         writeln!(
             f,
@@ -115,6 +124,7 @@ pub fn run(
         Vec::with_capacity(n),
     );
     let mut search_frames = 0;
+    let mut start = Vec::new();
     for _ in 0..repeats.max(1) {
         let mut p = Pipeline::new(config, calibration, seed);
         for (i, (l, r)) in views.iter().enumerate() {
@@ -122,9 +132,13 @@ pub fn run(
             p.track(l, r);
             let t_track = us(t0);
             let searching = p.left().needs_search() || p.right().needs_search();
+            let starting = !p.assoc().started();
             let t1 = Instant::now();
             p.associate(l, r);
             let t_search = us(t1);
+            if starting {
+                start.push(t_search);
+            }
             let t2 = Instant::now();
             p.triangulate(FrameMeta {
                 seq: i as u64,
@@ -155,6 +169,8 @@ pub fn run(
         particles: config.markers.first().map_or(0, |m| m.params.particles),
         width: lw,
         height: lh,
+        start_attempts: start.len(),
+        start_us: median(&mut start),
         track_us: median(&mut track),
         search_us: median(&mut search),
         triangulate_us: median(&mut tri),
