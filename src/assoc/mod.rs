@@ -208,8 +208,9 @@ const FRONT_FRAMES: u64 = 45;
 /// Most known distractors kept (see [`Assoc::distractors`]).
 const MAX_DISTRACTORS: usize = 16;
 
-/// Nearest and farthest a marker may be from a camera, metres.
-const DEPTH_RANGE: (f64, f64) = (0.3, 12.0);
+/// Nearest and farthest a marker may be from a camera, metres (one place for the start,
+/// the checks and `teach`).
+const DEPTH_RANGE: (f64, f64) = crate::body::pairing::DEPTH_RANGE;
 
 /// What the stage remembers of a marker between frames.
 #[derive(Clone, Copy, Debug, Default)]
@@ -1146,10 +1147,5 @@ fn ray(cam: &Camera, p: Point) -> (DVec3, DVec3) {
 
 /// `Some(())` if `x` is within [`DEPTH_RANGE`] of both cameras.
 fn in_depth_range(cal: &StereoCalibration, x: DVec3) -> Option<()> {
-    let (lo, hi) = DEPTH_RANGE;
-    let ok = |c: &Camera| {
-        let z = c.to_camera(x).z;
-        z >= lo && z <= hi
-    };
-    (ok(&cal.left) && ok(&cal.right)).then_some(())
+    crate::body::pairing::in_depth_range(cal, x).then_some(())
 }

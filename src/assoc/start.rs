@@ -3,11 +3,12 @@
 use glam::DVec3;
 use heapless::Vec as HVec;
 
-use super::{in_depth_range, Assoc, Memory, Work};
+use super::{Assoc, Memory, Work};
+use crate::body::pairing::{self, Disk};
 use crate::body::tpose::{self, Candidate, Layout};
-use crate::body::{BodyModel, PointEstimate, HUMAN};
+use crate::body::{BodyModel, HUMAN};
 use crate::frame::YuyvFrame;
-use crate::stereo::{Camera, StereoCalibration};
+use crate::stereo::StereoCalibration;
 use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN};
 use crate::track::{CameraTracker, Point, MAX_MARKERS};
 
@@ -17,13 +18,6 @@ pub(super) const MAX_CANDIDATES: usize = 32;
 /// Between two frames of the confirmation, no marker's region may move more than this in
 /// either view: pixels plus a share of its radius.
 const CONFIRM_MOVE: (f64, f64) = (1.5, 0.3);
-
-/// The two views' physical ball radii (region radius × depth / focal length) may differ
-/// by this factor for a stereo pair.
-const RADIUS_RATIO: f64 = 1.6;
-
-/// At the start, a candidate's ball radius may be this factor off `ball_radius_m`.
-const START_RADIUS_FACTOR: (f64, f64) = (0.4, 2.5);
 
 /// Confirmation storage.
 #[derive(Clone, Debug, Default)]
@@ -36,64 +30,29 @@ pub(super) struct StartState {
     pub(super) refined: u32,
 }
 
-/// A stereo pair of regions as a 3D point.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(super) struct Pairing {
-    pub world: DVec3,
-    /// Its stereo uncertainty for region centroids ([`REGION_PIXEL_SIGMA`]).
-    pub point: PointEstimate,
-    pub reprojection_px: f64,
-    /// Ball radius, metres (the mean of the two views' estimates).
-    pub radius_m: f64,
-    /// Reprojection and size disagreement in units of their limits, squared and summed.
-    pub cost: f64,
-}
+pub(super) use crate::body::pairing::Pairing;
 
-/// Centroid noise of a region from the scan (every second pixel), px.
-pub(super) const REGION_PIXEL_SIGMA: f64 = 0.5;
+/// A region as the disk of its area around its centroid.
+fn disk(b: &Blob) -> Disk {
+    let c = super::px(b.centre());
+    Disk::from_area(c.x, c.y, b.area as f64)
+}
 
 /// A region's radius in pixels (a disk of its area).
 pub(super) fn blob_radius_px(b: &Blob) -> f64 {
-    (b.area as f64 / std::f64::consts::PI).sqrt()
-}
-
-fn depth(cam: &Camera, x: DVec3) -> f64 {
-    cam.to_camera(x).z
+    disk(b).radius_px
 }
 
 impl Assoc {
-    /// Largest reprojection error of a pairing of two regions: region centroids come from
-    /// a scan every second pixel, so they get a pixel more than tracked centres.
+    /// Largest reprojection error of a pairing of two regions ([`pairing::limit_px`]).
     pub(super) fn pairing_limit_px(&self) -> f64 {
-        self.params.max_reprojection_px * 1.5 + 1.0
+        pairing::limit_px(self.params.max_reprojection_px)
     }
 
-    /// The 3D point two regions (left, right) of one colour make, if they can be one ball.
+    /// The 3D point two regions (left, right) of one colour make, if they can be one ball
+    /// ([`pairing::pair`], shared with `teach`).
     pub(super) fn pair(&self, cal: &StereoCalibration, l: &Blob, r: &Blob) -> Option<Pairing> {
-        let q = |b: &Blob| super::px(b.centre());
-        let limit = self.pairing_limit_px();
-        let t = cal.triangulate(q(l), q(r), limit).ok()?;
-        in_depth_range(cal, t.point)?;
-        let rl = blob_radius_px(l) * depth(&cal.left, t.point) / cal.left.fx;
-        let rr = blob_radius_px(r) * depth(&cal.right, t.point) / cal.right.fx;
-        let ratio = rl / rr;
-        if !(1.0 / RADIUS_RATIO..=RADIUS_RATIO).contains(&ratio) {
-            return None;
-        }
-        let size = ratio.ln() / RADIUS_RATIO.ln();
-        let u = cal.uncertainty(t.point, REGION_PIXEL_SIGMA);
-        Some(Pairing {
-            world: t.point,
-            point: PointEstimate {
-                x: t.point,
-                view: u.view,
-                sigma_lateral: u.lateral,
-                sigma_depth: u.depth,
-            },
-            reprojection_px: t.reprojection_px,
-            radius_m: (rl + rr) / 2.0,
-            cost: (t.reprojection_px / limit).powi(2) + size * size,
-        })
+        pairing::pair(cal, disk(l), disk(r), self.pairing_limit_px())
     }
 
     /// One attempt at the start on this frame pair: scan both views whole, pair regions,
@@ -132,9 +91,7 @@ impl Assoc {
                     let Some(p) = self.pair(cal, lb, rb) else {
                         continue;
                     };
-                    let (lo, hi) = START_RADIUS_FACTOR;
-                    let k = p.radius_m / self.params.ball_radius_m;
-                    if !(lo..=hi).contains(&k) {
+                    if !p.fits_ball(self.params.ball_radius_m) {
                         continue;
                     }
                     let c = Candidate {
