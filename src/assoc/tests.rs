@@ -1,7 +1,7 @@
 //! The association stage on hand-made stereo frames: balls drawn as flat disks where two
 //! calibrated cameras see them, a grey room, and distractors placed on purpose.
 
-use glam::{DMat3, DVec3};
+use glam::DVec3;
 
 use super::*;
 use crate::color::rgb_to_ycbcr;
@@ -14,29 +14,8 @@ const GREEN: [u8; 3] = [40, 180, 70];
 const BLUE: [u8; 3] = [40, 80, 220];
 const BALL: f64 = 0.03;
 
-/// A camera at `centre` looking at `target`, x axis toward world +X-ish (as the scenes).
-fn look_at(centre: DVec3, target: DVec3) -> Camera {
-    let z = (target - centre).normalize();
-    let x = z.cross(DVec3::Y).normalize();
-    let y = z.cross(x);
-    let rotation = DMat3::from_cols(x, y, z).transpose();
-    Camera {
-        fx: 300.0,
-        fy: 300.0,
-        cx: 160.0,
-        cy: 120.0,
-        dist: [0.0; 5],
-        rotation,
-        translation: -(rotation * centre),
-    }
-}
-
 fn rig() -> StereoCalibration {
-    let target = DVec3::new(0.0, 1.3, 0.0);
-    StereoCalibration {
-        left: look_at(DVec3::new(-0.15, 1.3, 2.5), target),
-        right: look_at(DVec3::new(0.15, 1.3, 2.5), target),
-    }
+    crate::stereo::triangulate::tests::rig_320()
 }
 
 /// The T-pose of the scenes: shoulders ±0.2, elbows ±0.5, hands ±0.78 at 1.45 m.

@@ -188,20 +188,52 @@ pub(crate) mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
-    /// A camera at `centre` looking at `target`, image y pointing down (world -Y).
-    pub(crate) fn look_at(centre: DVec3, target: DVec3, dist: [f64; 5]) -> Camera {
+    /// A camera at `centre` looking at `target`, image y pointing down (world -Y), with
+    /// focal length `f` and principal point `c`, pixels.
+    pub(crate) fn aimed(
+        centre: DVec3,
+        target: DVec3,
+        f: f64,
+        c: (f64, f64),
+        dist: [f64; 5],
+    ) -> Camera {
         let z = (target - centre).normalize();
         let x = DVec3::NEG_Y.cross(z).normalize();
         let y = z.cross(x);
         let rotation = DMat3::from_cols(x, y, z).transpose(); // rows x, y, z: world -> camera
         Camera {
-            fx: 600.0,
-            fy: 600.0,
-            cx: 320.0,
-            cy: 240.0,
+            fx: f,
+            fy: f,
+            cx: c.0,
+            cy: c.1,
             dist,
             rotation,
             translation: -(rotation * centre),
+        }
+    }
+
+    /// [`aimed`] for 640x480 (f = 600 px).
+    pub(crate) fn look_at(centre: DVec3, target: DVec3, dist: [f64; 5]) -> Camera {
+        aimed(centre, target, 600.0, (320.0, 240.0), dist)
+    }
+
+    /// The 320x240 rig (f = 300 px) of the association, pairing and teach tests: cameras
+    /// 0.3 m apart at 1.3 m height, 2.5 m in front of a person at the origin, both aimed at
+    /// (0, 1.3, 0).
+    pub(crate) fn rig_320() -> StereoCalibration {
+        let target = DVec3::new(0.0, 1.3, 0.0);
+        let cam = |x: f64| {
+            aimed(
+                DVec3::new(x, 1.3, 2.5),
+                target,
+                300.0,
+                (160.0, 120.0),
+                [0.0; 5],
+            )
+        };
+        StereoCalibration {
+            left: cam(-0.15),
+            right: cam(0.15),
         }
     }
 

@@ -264,31 +264,9 @@ fn evaluate(
 mod tests {
     use super::*;
     use crate::stereo::Camera;
-    use glam::DMat3;
-
-    /// A camera at `centre` looking at `target`, x axis toward world +X (as the scenes).
-    fn look_at(centre: DVec3, target: DVec3) -> Camera {
-        let z = (target - centre).normalize();
-        let x = z.cross(DVec3::Y).normalize();
-        let y = z.cross(x);
-        let rotation = DMat3::from_cols(x, y, z).transpose();
-        Camera {
-            fx: 300.0,
-            fy: 300.0,
-            cx: 160.0,
-            cy: 120.0,
-            dist: [0.0; 5],
-            rotation,
-            translation: -(rotation * centre),
-        }
-    }
 
     fn rig() -> StereoCalibration {
-        let target = DVec3::new(0.0, 1.3, 0.0);
-        StereoCalibration {
-            left: look_at(DVec3::new(-0.15, 1.3, 2.5), target),
-            right: look_at(DVec3::new(0.15, 1.3, 2.5), target),
-        }
+        crate::stereo::triangulate::tests::rig_320()
     }
 
     const BALL: f64 = 0.0225;
