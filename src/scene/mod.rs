@@ -566,7 +566,7 @@ impl Renderer {
         raster::world_prims(&pose, spec.marker_radius, &mut r.world);
         let mut samples: [Vec<[u8; 3]>; 6] = Default::default();
         for c in 0..2 {
-            let grade = grade(spec, &r.vignette, c, 0);
+            let grade = grade(&spec.response, spec.fps, &r.vignette, c, 0);
             let v = &mut r.views[c];
             v.draw(&r.world, &pose, &r.colors);
             for (i, (px, &id)) in v.rgb.iter().zip(&v.id).enumerate() {
@@ -689,22 +689,24 @@ impl Renderer {
                 c as u64,
             );
         }
-        let grade = grade(&self.spec, &self.vignette, c, frame);
+        let grade = grade(&self.spec.response, self.spec.fps, &self.vignette, c, frame);
         yuyv::to_yuyv(img, grade.as_ref(), self.noise.as_mut(), out);
     }
 }
 
-/// Camera `c`'s grading of `frame` (`None` for ideal cameras).
+/// Camera `c`'s grading of `frame` at `fps` (`None` for ideal cameras); the person
+/// scenes' and the wand's.
 fn grade<'a>(
-    spec: &SceneSpec,
+    response: &Response,
+    fps: u32,
     vignette: &'a [f32],
     c: usize,
     frame: usize,
 ) -> Option<yuyv::Grade<'a>> {
-    let seconds = frame as f64 / f64::from(spec.fps.max(1));
-    (!spec.response.is_ideal()).then(|| yuyv::Grade {
+    let seconds = frame as f64 / f64::from(fps.max(1));
+    (!response.is_ideal()).then(|| yuyv::Grade {
         vignette,
-        gains: spec.response.gains_at(c, seconds),
+        gains: response.gains_at(c, seconds),
     })
 }
 

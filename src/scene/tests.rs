@@ -1085,7 +1085,7 @@ fn render_split() {
     for _ in 0..n {
         for (c, v) in r.views.iter().enumerate() {
             noise.reseed(1, 1);
-            let g = grade(&spec, &r.vignette, c, 5);
+            let g = grade(&spec.response, spec.fps, &r.vignette, c, 5);
             yuyv::to_yuyv(&v.rgb, g.as_ref(), Some(&mut noise), &mut out);
         }
     }

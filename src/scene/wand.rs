@@ -30,7 +30,7 @@ use glam::{DMat3, DVec2, DVec3};
 
 use super::motion::{sin_cos, Person, Placement, Pose, MARKER_RADIUS};
 use super::raster::{self, Finish, Prim, Rgb, Shape, View};
-use super::{hex, room, yuyv, Lighting, Response, Rig, RoomObjects};
+use super::{grade, hex, room, yuyv, Lighting, Response, Rig, RoomObjects};
 use crate::calib::world::WorldFrame;
 use crate::stereo::{Camera, StereoCalibration};
 
@@ -516,7 +516,7 @@ impl WandRenderer {
         let mut samples: [Vec<[u8; 3]>; 2] = Default::default();
         let colors = r.colors;
         for c in 0..2 {
-            let grade = grade(&r.spec, &r.vignette, c, last);
+            let grade = grade(&r.spec.response, r.spec.fps, &r.vignette, c, last);
             let v = &mut r.views[c];
             wand_prims(&pose, &mut r.world);
             v.draw(&r.world, &pose, &colors);
@@ -625,25 +625,11 @@ impl WandRenderer {
                 c as u64,
             );
         }
-        let grade = grade(&self.spec, &self.vignette, c, frame);
+        let grade = grade(&self.spec.response, self.spec.fps, &self.vignette, c, frame);
         let view = &self.views[c];
         let img = if k > 1 { &view.acc } else { &view.rgb };
         yuyv::to_yuyv(img, grade.as_ref(), self.noise.as_mut(), out);
     }
-}
-
-/// Camera `c`'s grading of `frame` (`None` for ideal cameras).
-fn grade<'a>(
-    spec: &WandSpec,
-    vignette: &'a [f32],
-    c: usize,
-    frame: usize,
-) -> Option<yuyv::Grade<'a>> {
-    let seconds = frame as f64 / f64::from(spec.fps.max(1));
-    (!spec.response.is_ideal()).then(|| yuyv::Grade {
-        vignette,
-        gains: spec.response.gains_at(c, seconds),
-    })
 }
 
 /// The stick, the hand and the forearm (the balls are drawn as markers).
