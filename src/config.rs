@@ -1153,6 +1153,24 @@ struct MarkerSpans {
     inline: bool,
 }
 
+/// Where a `[[marker]]` table (or an inline one) holds its name, colour and per-camera
+/// colour keys.
+fn marker_spans(t: &dyn toml_edit::TableLike, inline: bool) -> MarkerSpans {
+    let value = |k: &str| t.get(k).and_then(|c| c.as_value()).and_then(|v| v.span());
+    MarkerSpans {
+        name: t
+            .get("name")
+            .and_then(|n| n.as_str())
+            .unwrap_or("")
+            .trim()
+            .into(),
+        color: value("color"),
+        per_camera: PER_CAMERA_KEYS
+            .map(|k| t.key(k).and_then(|key| Some((key.span()?, value(k)?)))),
+        inline,
+    }
+}
+
 const PER_CAMERA_KEYS: [&str; 2] = ["color_left", "color_right"];
 
 /// The config (or colours file) text with each marker's colours written, every other
@@ -1173,40 +1191,14 @@ pub fn with_marker_colors(text: &str, markers: &[MarkerConfig]) -> Result<String
     match doc.get("marker") {
         None => {}
         Some(toml_edit::Item::ArrayOfTables(a)) => {
-            for t in a.iter() {
-                let value = |k: &str| t.get(k).and_then(|c| c.as_value()).and_then(|v| v.span());
-                found.push(MarkerSpans {
-                    name: t
-                        .get("name")
-                        .and_then(|n| n.as_str())
-                        .unwrap_or("")
-                        .trim()
-                        .into(),
-                    color: value("color"),
-                    per_camera: PER_CAMERA_KEYS
-                        .map(|k| t.key(k).and_then(|key| Some((key.span()?, value(k)?)))),
-                    inline: false,
-                });
-            }
+            found.extend(a.iter().map(|t| marker_spans(t, false)));
         }
         Some(toml_edit::Item::Value(toml_edit::Value::Array(a))) => {
-            for v in a.iter() {
-                if let Some(t) = v.as_inline_table() {
-                    let value = |k: &str| t.get(k).and_then(|c| c.span());
-                    found.push(MarkerSpans {
-                        name: t
-                            .get("name")
-                            .and_then(|n| n.as_str())
-                            .unwrap_or("")
-                            .trim()
-                            .into(),
-                        color: value("color"),
-                        per_camera: PER_CAMERA_KEYS
-                            .map(|k| t.key(k).and_then(|key| Some((key.span()?, value(k)?)))),
-                        inline: true,
-                    });
-                }
-            }
+            found.extend(
+                a.iter()
+                    .filter_map(|v| v.as_inline_table())
+                    .map(|t| marker_spans(t, true)),
+            );
         }
         Some(_) => return Err("marker: is not an array of [[marker]] tables".into()),
     }
