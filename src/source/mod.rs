@@ -5,7 +5,6 @@
 //! nothing is allocated or copied per frame beyond the read itself.
 
 use std::fs::File;
-use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use crate::frame::{frame_len, FrameMeta, YuyvFrame};
@@ -290,6 +289,19 @@ impl<L: FrameSource, R: FrameSource> StereoSource for Lockstep<L, R> {
 ///
 /// A file whose size is not a whole number of frames is read up to its last whole frame;
 /// [`DumpSource::warning`] says so, once, for the caller to print.
+///
+/// **Reading.** The file is memory-mapped, [`MAP_CHUNK`] bytes of whole frames at a time,
+/// and each frame is lent straight from the mapping: the tracker reads only the windows
+/// around its markers, so most of a frame's pages are never touched, and nothing is
+/// copied. Reading each 614 kB frame into a buffer instead cost the kernel's copy of every
+/// byte, about a quarter of a whole `track` run on the `dance` preset (see the README's
+/// performance section). Where a file cannot be mapped (a file system without mmap, no
+/// address space left), frames are read into one buffer, as before.
+///
+/// A dump must not be truncated or rewritten while it is being read: a mapped page past
+/// a shortened end raises SIGBUS, which ends the process (like SIGKILL, that loses what
+/// the CSV writers still buffer; see [`crate::run`]'s CSV notes). Write a new recording
+/// to a new folder.
 pub struct DumpSource {
     path: PathBuf,
     file: File,
@@ -299,7 +311,26 @@ pub struct DumpSource {
     frames: u64,
     trailing: u64,
     next: u64,
-    buf: Vec<u8>,
+    reader: Reader,
+}
+
+/// Bytes of a dump mapped at once, rounded down to whole frames (at least one): 64 MiB is
+/// about 100 frames at 640x480, one map and unmap per three seconds of a recording, and
+/// bounds the address space and resident pages a long recording takes (armv7 has 3 GiB
+/// of address space in all).
+pub const MAP_CHUNK: u64 = 64 << 20;
+
+/// How [`DumpSource`] gets its frames.
+enum Reader {
+    /// Frames `first..first + count` of the file, mapped read-only (`None` before the
+    /// first frame and after a mapping failed).
+    Mapped {
+        map: Option<memmap2::Mmap>,
+        first: u64,
+        count: u64,
+    },
+    /// The file could not be mapped: each frame is read into this buffer.
+    Read(Vec<u8>),
 }
 
 impl DumpSource {
@@ -352,7 +383,11 @@ impl DumpSource {
             frames: len / flen,
             trailing: len % flen,
             next: 0,
-            buf: vec![0; flen as usize],
+            reader: Reader::Mapped {
+                map: None,
+                first: 0,
+                count: 0,
+            },
         })
     }
 
@@ -397,27 +432,85 @@ impl FrameSource for DumpSource {
         if self.next >= self.frames {
             return Ok(None);
         }
-        self.file
-            .read_exact(&mut self.buf)
-            .map_err(|error| SourceError::Io {
-                path: self.path.clone(),
-                error,
-            })?;
         let seq = self.next;
         self.next += 1;
         let meta = FrameMeta {
             seq,
             t_us: seq * 1_000_000 / self.fps as u64,
         };
-        // The buffer was allocated with exactly frame_len(width, height) bytes.
-        let frame =
-            YuyvFrame::new_checked(&self.buf[..], self.width, self.height).map_err(|e| {
-                SourceError::Io {
-                    path: self.path.clone(),
-                    error: std::io::Error::other(e),
-                }
-            })?;
+        let frame = self.frame(seq)?;
         Ok(Some(Lent { meta, frame }))
+    }
+}
+
+impl DumpSource {
+    /// Frame `seq`: from the mapping (mapping the chunk that holds it first, if need be),
+    /// or read into the buffer.
+    fn frame(&mut self, seq: u64) -> Result<YuyvFrame<&[u8]>, SourceError> {
+        let DumpSource {
+            path,
+            file,
+            width,
+            height,
+            frames,
+            reader,
+            ..
+        } = self;
+        let (width, height) = (*width, *height);
+        let flen = frame_len(width, height);
+        let io = |error| SourceError::Io {
+            path: path.clone(),
+            error,
+        };
+        if let Reader::Mapped { map, first, count } = reader {
+            if map.is_none() || seq < *first || seq >= *first + *count {
+                *map = None;
+                let n = (MAP_CHUNK / flen as u64).clamp(1, *frames - seq);
+                // SAFETY: the mapping is read-only and private to this source, and the
+                // frames lent from it live no longer than the next call (they borrow the
+                // source), when it may be replaced. Its bytes can still change under us
+                // if another process writes the file, or vanish (SIGBUS) if it truncates
+                // it: a dump is a finished recording that nothing writes while it is
+                // tracked (see the type's docs); a changed byte is only a changed pixel
+                // value to the readers, which index by checked row and column.
+                let mapped = unsafe {
+                    memmap2::MmapOptions::new()
+                        .offset(seq * flen as u64)
+                        .len(n as usize * flen)
+                        .map(&*file)
+                };
+                match mapped {
+                    Ok(m) => {
+                        // Read ahead of the frames; drop the pages behind.
+                        let _ = m.advise(memmap2::Advice::Sequential);
+                        (*map, *first, *count) = (Some(m), seq, n);
+                    }
+                    // Not mappable here: read from now on (one allocation, this once).
+                    Err(_) => *reader = Reader::Read(vec![0; flen]),
+                }
+            }
+        }
+        let bytes: &[u8] = match reader {
+            Reader::Mapped {
+                map: Some(m),
+                first,
+                ..
+            } => {
+                let at = (seq - *first) as usize * flen;
+                m.get(at..at + flen)
+                    .ok_or_else(|| io(std::io::Error::other("frame outside the mapped chunk")))?
+            }
+            Reader::Mapped { map: None, .. } => {
+                return Err(io(std::io::Error::other("dump not mapped")))
+            }
+            Reader::Read(buf) => {
+                use std::os::unix::fs::FileExt as _;
+                file.read_exact_at(buf, seq * flen as u64).map_err(io)?;
+                &buf[..]
+            }
+        };
+        // `bytes` is exactly frame_len(width, height) long.
+        YuyvFrame::new_checked(bytes, width, height).map_err(|e| io(std::io::Error::other(e)))
     }
 }
 
