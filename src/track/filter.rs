@@ -481,6 +481,19 @@ fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point
         let s = inside * 1024 / n_in.max(1) - ring * 1024 / n_ring.max(1);
         (s, fill, held)
     };
+    // The climb scores many points twice (a step's neighbours overlap the last step's):
+    // keep the last scores, keyed by the point.
+    let mut seen = [(start, (0i64, 0u8, 0u8), false); 32];
+    let mut score = |c: Point| -> (i64, u8, u8) {
+        let slot = &mut seen[((c.x.to_bits() >> 6) as usize & 3)
+            | (((c.y.to_bits() >> 6) as usize & 7) << 2)];
+        if slot.2 && slot.0 == c {
+            return slot.1;
+        }
+        let v = score(c);
+        *slot = (c, v, true);
+        v
+    };
     let mut best = start;
     let (mut best_s, mut fill, mut held) = score(best);
     for step in [256, 128, 64] {
@@ -516,70 +529,108 @@ fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point
 /// The pixel of the window whose surroundings look most like a ball of `radius` (Q8):
 /// the mean membership of the square inscribed in the disk minus that of the square ring
 /// around it (from `radius + 1.5` to `radius + 3.5` px), less a small cost for the distance
-/// from `near`; with a summed-area table, O(1) per pixel.
+/// from `near`; with a summed-area table, O(1) per pixel. The first such pixel in row
+/// order wins a tie.
+///
+/// Cost: the score is at most `256·1024` less the distance cost, so once a good pixel is
+/// known (the pixels around `near` are scored first), a pixel whose distance cost alone
+/// puts it below is skipped on one comparison of its squared distance; the rest cost a
+/// dozen loads from one table that packs each box's sum and count.
 fn most_disk_like(grid: &[u16], window: [i32; 6], radius: i32, near: Point) -> Point {
     const SIDE: usize = 2 * MAX_WINDOW as usize + 1;
+    const ROW: usize = SIDE + 1;
     let [xa, y0, xb, y1, ox, oy] = window;
     let (w, h) = ((xb - xa + 1) as usize, (y1 - y0 + 1) as usize);
-    // Sums of membership and of valid cells over [0, x) x [0, y) of the window.
-    let mut sum = [0i32; (SIDE + 1) * (SIDE + 1)];
-    let mut cnt = [0i32; (SIDE + 1) * (SIDE + 1)];
-    let at = |x: usize, y: usize| y * (SIDE + 1) + x;
+    // Sums of membership (high bits) and of valid cells (low 16 bits: at most SIDE² =
+    // 7569) over [0, x) x [0, y) of the window, packed so one load serves both; a box's
+    // difference of packed sums is its packed sum, as both parts are non-negative.
+    let mut sat = [0i64; ROW * ROW];
     for y in 0..h {
         let g = (y as i32 + y0 - oy) as usize * SIDE;
-        let (mut row_s, mut row_c) = (0i32, 0i32);
+        let mut row_sum = 0i64;
         for x in 0..w {
             let v = grid[g + (x as i32 + xa - ox) as usize];
             if v != OUTSIDE {
-                row_s += v as i32;
-                row_c += 1;
+                row_sum += ((v as i64) << 16) | 1;
             }
-            sum[at(x + 1, y + 1)] = sum[at(x + 1, y)] + row_s;
-            cnt[at(x + 1, y + 1)] = cnt[at(x + 1, y)] + row_c;
+            sat[(y + 1) * ROW + x + 1] = sat[y * ROW + x + 1] + row_sum;
         }
     }
-    let box_of = |t: &[i32], x0: i32, y0b: i32, x1: i32, y1b: i32| -> i32 {
-        // Inclusive window-relative corners, clipped.
-        let (x0, y0b) = (x0.max(0) as usize, y0b.max(0) as usize);
-        let (x1, y1b) = (
-            (x1 + 1).min(w as i32).max(0) as usize,
-            (y1b + 1).min(h as i32).max(0) as usize,
-        );
-        if x1 <= x0 || y1b <= y0b {
-            return 0;
-        }
-        t[at(x1, y1b)] - t[at(x0, y1b)] - t[at(x1, y0b)] + t[at(x0, y0b)]
-    };
     let inner = (radius * 7 / 10) >> 8; // half side of the square in the disk
     let outer_in = (radius + 384) >> 8;
     let outer = (radius + 896 + 255) >> 8;
+    // Each box's clipped edges per column and row, `[lo, hi)` of the window (never
+    // empty: the box holds its own pixel).
+    let edges = |r: i32, n: usize| -> [[u16; SIDE]; 2] {
+        let mut e = [[0u16; SIDE]; 2];
+        for i in 0..n {
+            e[0][i] = (i as i32 - r).max(0) as u16;
+            e[1][i] = (i as i32 + r + 1).min(n as i32) as u16;
+        }
+        e
+    };
+    let boxes = [inner.max(1), outer, outer_in].map(|r| (edges(r, w), edges(r, h)));
+    let sum_of = |b: usize, x: usize, y: usize| -> (i64, i64) {
+        let (ex, ey) = &boxes[b];
+        let (x0, x1) = (ex[0][x] as usize, ex[1][x] as usize);
+        let (r0, r1) = (ey[0][y] as usize * ROW, ey[1][y] as usize * ROW);
+        let v = sat[r1 + x1] - sat[r1 + x0] - sat[r0 + x1] + sat[r0 + x0];
+        (v >> 16, v & 0xffff)
+    };
     let (nx, ny) = near.pixel();
-    let mut best = (i64::MIN, near);
-    for y in 0..h as i32 {
-        for x in 0..w as i32 {
-            let mean = |r: i32| {
-                let s = box_of(&sum, x - r, y - r, x + r, y + r) as i64;
-                let c = box_of(&cnt, x - r, y - r, x + r, y + r) as i64;
-                (s, c)
+    let r2 = ((radius >> 8) as i64 + 3).pow(2);
+    let score = |x: usize, y: usize| -> Option<i64> {
+        let (si, ci) = sum_of(0, x, y);
+        if ci == 0 {
+            return None;
+        }
+        let (so, co) = sum_of(1, x, y);
+        let (sm, cm) = sum_of(2, x, y);
+        let (sr, cr) = (so - sm, co - cm);
+        let ring = if cr > 0 { sr * 1024 / cr } else { 256 * 1024 };
+        let (px, py) = (x as i32 + xa, y as i32 + y0);
+        let d2 = ((px - nx).pow(2) + (py - ny).pow(2)) as i64;
+        Some(si * 1024 / ci - ring - 256 * 1024 * d2 / (r2 * 8))
+    };
+    // The best so far: score, row-order index, pixel; and the squared distance from `near`
+    // at which the distance cost alone sinks a pixel below it (the inside's mean is at
+    // most 256·1024, the ring's at least 0): `256·1024·d2 / (8·r2) > 256·1024 − best`.
+    let mut best = (i64::MIN, usize::MAX, near);
+    let mut far = i64::MAX;
+    let consider = |x: usize, y: usize, best: &mut (i64, usize, Point), far: &mut i64| {
+        let (px, py) = (x as i32 + xa, y as i32 + y0);
+        let d2 = ((px - nx).pow(2) + (py - ny).pow(2)) as i64;
+        if d2 >= *far {
+            return;
+        }
+        let Some(s) = score(x, y) else { return };
+        let idx = y * w + x;
+        if s > best.0 || (s == best.0 && idx < best.1) {
+            *best = (s, idx, Point::from_px(px, py));
+            // dterm > k  <=>  256·1024·d2 >= (k + 1)·8·r2.
+            let k = 256 * 1024 - s;
+            *far = if k < 0 {
+                0
+            } else {
+                ((k + 1) * 8 * r2 + 256 * 1024 - 1) / (256 * 1024)
             };
-            let (si, ci) = mean(inner.max(1));
-            if ci == 0 {
-                continue;
-            }
-            let (so, co) = mean(outer);
-            let (sm, cm) = mean(outer_in);
-            let (sr, cr) = (so - sm, co - cm);
-            let ring = if cr > 0 { sr * 1024 / cr } else { 256 * 1024 };
-            let (px, py) = (x + xa, y + y0);
-            let d2 = ((px - nx).pow(2) + (py - ny).pow(2)) as i64;
-            let r2 = ((radius >> 8) as i64 + 3).pow(2);
-            let score = si * 1024 / ci - ring - 256 * 1024 * d2 / (r2 * 8);
-            if score > best.0 {
-                best = (score, Point::from_px(px, py));
-            }
+        }
+    };
+    // The pixels around `near` first, so the bound bites from the start.
+    let reach = (radius >> 8) + 3;
+    let (cx0, cx1) = ((nx - reach - xa).max(0), (nx + reach - xa).min(w as i32 - 1));
+    let (cy0, cy1) = ((ny - reach - y0).max(0), (ny + reach - y0).min(h as i32 - 1));
+    for y in cy0..=cy1 {
+        for x in cx0..=cx1 {
+            consider(x as usize, y as usize, &mut best, &mut far);
         }
     }
-    best.1
+    for y in 0..h {
+        for x in 0..w {
+            consider(x, y, &mut best, &mut far);
+        }
+    }
+    best.2
 }
 
 /// One mean-shift step over the membership `grid` (`window` = `[x0, y0, x1, y1, ox, oy]`:

@@ -182,6 +182,16 @@ impl RegionScanner {
         for gy in gy0..gy1 {
             let row = frame.row((gy * step) as u32);
             let mask = &mut self.mask[gy * self.gw + gx0..gy * self.gw + gx1];
+            if step % 2 == 0 {
+                // Every sample is the first pixel of a pair: one pair every step/2.
+                let pairs = row.chunks_exact(4).skip(gx0 * step / 2).step_by(step / 2);
+                let mut mask = mask.iter_mut();
+                for (m, p) in mask.by_ref().zip(pairs) {
+                    *m = table.lookup(p[0], p[1], p[3]) & wanted;
+                }
+                mask.for_each(|m| *m = 0);
+                continue;
+            }
             for (gx, m) in (gx0..gx1).zip(mask.iter_mut()) {
                 let x = gx * step;
                 let pair = (x & !1) * 2;
@@ -227,15 +237,20 @@ impl RegionScanner {
         self.acc.clear();
         self.acc.push(Acc::default());
         for gy in gy0..gy1 {
+            let row = gy * gw;
             for gx in gx0..gx1 {
-                let i = gy * gw + gx;
+                let i = row + gx;
+                // Only marked cells are labelled: a neighbour's label is read only where
+                // its mask has the bit, so unmarked cells cost one test.
                 if self.mask[i] & bit == 0 {
-                    self.labels[i] = 0;
                     continue;
                 }
                 // Already-labelled neighbours: W, NW, N, NE.
                 let mut label = 0u32;
                 let neighbour = |j: usize, parent: &mut [u32], label: &mut u32| {
+                    if self.mask[j] & bit == 0 {
+                        return;
+                    }
                     let l = self.labels[j];
                     if l != 0 {
                         *label = if *label == 0 {
