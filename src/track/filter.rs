@@ -482,16 +482,17 @@ fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point
         (s, fill, held)
     };
     // The climb scores many points twice (a step's neighbours overlap the last step's):
-    // keep the last scores, keyed by the point.
-    let mut seen = [(start, (0i64, 0u8, 0u8), false); 32];
+    // keep the last scores.
+    let mut seen = [(start, (0i64, 0u8, 0u8)); 24];
+    let (mut filled, mut next) = (0usize, 0usize);
     let mut score = |c: Point| -> (i64, u8, u8) {
-        let slot = &mut seen[((c.x.to_bits() >> 6) as usize & 3)
-            | (((c.y.to_bits() >> 6) as usize & 7) << 2)];
-        if slot.2 && slot.0 == c {
-            return slot.1;
+        if let Some((_, v)) = seen[..filled].iter().find(|(p, _)| *p == c) {
+            return *v;
         }
         let v = score(c);
-        *slot = (c, v, true);
+        seen[next] = (c, v);
+        next = (next + 1) % seen.len();
+        filled = (filled + 1).min(seen.len());
         v
     };
     let mut best = start;
