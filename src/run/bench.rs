@@ -5,7 +5,10 @@
 //! - **search**: phase 2 (initialisation and recovery scans), only where some marker is
 //!   lost; and separately a **full scan** of a whole frame for every colour group, which is
 //!   what one recovery costs at worst;
-//! - **triangulate**: undistortion, triangulation and joint angles.
+//! - **triangulate**: undistortion, triangulation and joint angles;
+//! - **whole run** ([`whole_run`]): what `track --trace --angles` costs per stereo frame
+//!   over the same frames, the dumps read (from the page cache, as on a second run) and
+//!   both CSV files written: issue 8's budget for a whole run is 0.5 ms at 640x480.
 //!
 //! Each phase's time is taken per frame with [`Instant`]; the report gives medians over
 //! all frames of all repeats (a shared machine is noisy; medians resist that).
@@ -38,6 +41,20 @@ pub struct BenchReport {
     /// phase 2 in the frames before tracking started.
     pub start_us: f64,
     pub start_attempts: usize,
+    /// Whole `track` runs ([`whole_run`]), if measured.
+    pub whole: Option<WholeRun>,
+}
+
+/// Whole `track` runs over a recording's first frames: microseconds per stereo frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WholeRun {
+    pub runs: usize,
+    pub frames: u64,
+    /// A run's time from start-up (config, calibration, sources opened) to the files
+    /// flushed, divided by its frames; the median over the runs.
+    pub per_frame_us: f64,
+    /// The median of every frame's step (read, track, write) over all runs.
+    pub step_median_us: f64,
 }
 
 impl std::fmt::Display for BenchReport {
@@ -71,7 +88,16 @@ impl std::fmt::Display for BenchReport {
             f,
             "full-frame recovery scan (all colour groups, one camera): {:.1} us",
             self.full_scan_us
-        )
+        )?;
+        if let Some(w) = &self.whole {
+            writeln!(
+                f,
+                "whole track run (dumps read, trace and angles written), {} frames x {} runs: \
+                 {:.1} us per stereo frame (median run; median frame step {:.1} us)",
+                w.frames, w.runs, w.per_frame_us, w.step_median_us
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -177,5 +203,45 @@ pub fn run(
         total_us: median(&mut total),
         full_scan_us: median(&mut scans),
         search_frames,
+        whole: None,
+    })
+}
+
+/// `runs` whole `track` runs of the recording `config` (at most `frames` stereo frames
+/// each), writing the trace and angles into the folder `scratch`; see [`WholeRun`].
+pub fn whole_run(
+    config: &std::path::Path,
+    frames: u64,
+    runs: usize,
+    scratch: &std::path::Path,
+) -> Result<WholeRun, super::Error> {
+    let mut per_frame = Vec::with_capacity(runs.max(1));
+    let mut steps = Vec::new();
+    let mut done = 0;
+    for _ in 0..runs.max(1) {
+        let mut opts = super::track::TrackOptions::new(config);
+        opts.trace = Some(scratch.join("trace.csv"));
+        opts.angles = Some(scratch.join("angles.csv"));
+        opts.max_frames = Some(frames);
+        let t0 = Instant::now();
+        let mut run = super::track::Run::start(&opts, &mut std::io::sink())?;
+        let mut n = 0;
+        while n < frames {
+            let t = Instant::now();
+            if !run.step()? {
+                break;
+            }
+            steps.push(us(t));
+            n += 1;
+        }
+        run.finish()?;
+        per_frame.push(us(t0) / n.max(1) as f64);
+        done = n;
+    }
+    Ok(WholeRun {
+        runs: runs.max(1),
+        frames: done,
+        per_frame_us: median(&mut per_frame),
+        step_median_us: median(&mut steps),
     })
 }

@@ -502,9 +502,10 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// Loads up to `frames` stereo frames of a recording into memory and benchmarks them.
+/// Loads up to `frames` stereo frames of a recording into memory and benchmarks them,
+/// then times `repeat` whole `track` runs of the same frames ([`bench::whole_run`]).
 pub fn bench_recording(
-    config: &std::path::Path,
+    config_path: &std::path::Path,
     frames: usize,
     repeat: usize,
 ) -> Result<bench::BenchReport, Error> {
@@ -513,7 +514,7 @@ pub fn bench_recording(
         calibration,
         mut source,
         ..
-    } = super::track::setup(config)?;
+    } = super::track::setup(config_path)?;
     let mut loaded = Vec::new();
     while loaded.len() < frames {
         let Some(pair) = source.next_pair()? else {
@@ -524,6 +525,13 @@ pub fn bench_recording(
             pair.right.frame.bytes().to_vec(),
         ));
     }
-    bench::run(&config, calibration, &loaded, repeat, DEFAULT_SEED)
-        .map_err(|e| Error::Setup(format!("bench: {e}")))
+    let mut report = bench::run(&config, calibration, &loaded, repeat, DEFAULT_SEED)
+        .map_err(|e| Error::Setup(format!("bench: {e}")))?;
+    drop(source);
+    // The same frames as whole `track` runs, with the CSV files in a scratch folder.
+    let scratch = demo::fresh_dir(&std::env::temp_dir(), "marker-mocap-bench-run")?;
+    let whole = bench::whole_run(config_path, loaded.len() as u64, repeat, &scratch);
+    let _ = std::fs::remove_dir_all(&scratch);
+    report.whole = Some(whole?);
+    Ok(report)
 }
