@@ -619,8 +619,14 @@ fn most_disk_like(grid: &[u16], window: [i32; 6], radius: i32, near: Point) -> P
     };
     // The pixels around `near` first, so the bound bites from the start.
     let reach = (radius >> 8) + 3;
-    let (cx0, cx1) = ((nx - reach - xa).max(0), (nx + reach - xa).min(w as i32 - 1));
-    let (cy0, cy1) = ((ny - reach - y0).max(0), (ny + reach - y0).min(h as i32 - 1));
+    let (cx0, cx1) = (
+        (nx - reach - xa).max(0),
+        (nx + reach - xa).min(w as i32 - 1),
+    );
+    let (cy0, cy1) = (
+        (ny - reach - y0).max(0),
+        (ny + reach - y0).min(h as i32 - 1),
+    );
     for y in cy0..=cy1 {
         for x in cx0..=cx1 {
             consider(x as usize, y as usize, &mut best, &mut far);
