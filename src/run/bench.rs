@@ -55,6 +55,17 @@ pub struct WholeRun {
     pub per_frame_us: f64,
     /// The median of every frame's step (read, track, write) over all runs.
     pub step_median_us: f64,
+    /// A run's time on the CPU (this thread, as the scheduler counts it: the waits for a
+    /// CPU on a shared machine are not in it) divided by its frames; the median over the
+    /// runs. `None` where the kernel does not give it.
+    pub cpu_per_frame_us: Option<f64>,
+}
+
+/// This thread's time on a CPU so far, in nanoseconds: the first field of
+/// `/proc/thread-self/schedstat`. `None` where the kernel does not give it.
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
 }
 
 impl std::fmt::Display for BenchReport {
@@ -92,9 +103,25 @@ impl std::fmt::Display for BenchReport {
         if let Some(w) = &self.whole {
             writeln!(
                 f,
-                "whole track run (dumps read, trace and angles written), {} frames x {} runs: \
-                 {:.1} us per stereo frame (median run; median frame step {:.1} us)",
-                w.frames, w.runs, w.per_frame_us, w.step_median_us
+                "whole track run (dumps read, trace and angles written), {} frames x {} runs:",
+                w.frames, w.runs
+            )?;
+            writeln!(
+                f,
+                "  per stereo frame            {:>9.1} us  (median run, start-up included)",
+                w.per_frame_us
+            )?;
+            if let Some(cpu) = w.cpu_per_frame_us {
+                writeln!(
+                    f,
+                    "  of it on the CPU            {:>9.1} us  (the same runs, waits for a CPU excluded)",
+                    cpu
+                )?;
+            }
+            writeln!(
+                f,
+                "  median frame step           {:>9.1} us",
+                w.step_median_us
             )?;
         }
         Ok(())
@@ -216,6 +243,7 @@ pub fn whole_run(
     scratch: &std::path::Path,
 ) -> Result<WholeRun, super::Error> {
     let mut per_frame = Vec::with_capacity(runs.max(1));
+    let mut cpu = Vec::with_capacity(runs.max(1));
     let mut steps = Vec::new();
     let mut done = 0;
     for _ in 0..runs.max(1) {
@@ -223,7 +251,7 @@ pub fn whole_run(
         opts.trace = Some(scratch.join("trace.csv"));
         opts.angles = Some(scratch.join("angles.csv"));
         opts.max_frames = Some(frames);
-        let t0 = Instant::now();
+        let (t0, cpu0) = (Instant::now(), thread_cpu_ns());
         let mut run = super::track::Run::start(&opts, &mut std::io::sink())?;
         let mut n = 0;
         while n < frames {
@@ -236,6 +264,9 @@ pub fn whole_run(
         }
         run.finish()?;
         per_frame.push(us(t0) / n.max(1) as f64);
+        if let (Some(a), Some(b)) = (cpu0, thread_cpu_ns()) {
+            cpu.push(b.saturating_sub(a) as f64 / 1000.0 / n.max(1) as f64);
+        }
         done = n;
     }
     Ok(WholeRun {
@@ -243,5 +274,6 @@ pub fn whole_run(
         frames: done,
         per_frame_us: median(&mut per_frame),
         step_median_us: median(&mut steps),
+        cpu_per_frame_us: (cpu.len() == per_frame.len()).then(|| median(&mut cpu)),
     })
 }

@@ -563,12 +563,12 @@ fn most_disk_like(grid: &[u16], window: [i32; 6], radius: i32, near: Point) -> P
     // Each box's clipped edges per column and row, `[lo, hi)` of the window (never
     // empty: the box holds its own pixel).
     let edges = |r: i32, n: usize| -> [[u16; SIDE]; 2] {
-        let mut e = [[0u16; SIDE]; 2];
-        for i in 0..n {
-            e[0][i] = (i as i32 - r).max(0) as u16;
-            e[1][i] = (i as i32 + r + 1).min(n as i32) as u16;
+        let (mut lo, mut hi) = ([0u16; SIDE], [0u16; SIDE]);
+        for (i, (l, h)) in lo.iter_mut().zip(hi.iter_mut()).enumerate().take(n) {
+            *l = (i as i32 - r).max(0) as u16;
+            *h = (i as i32 + r + 1).min(n as i32) as u16;
         }
-        e
+        [lo, hi]
     };
     let boxes = [inner.max(1), outer, outer_in].map(|r| (edges(r, w), edges(r, h)));
     let sum_of = |b: usize, x: usize, y: usize| -> (i64, i64) {

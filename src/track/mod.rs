@@ -581,11 +581,45 @@ impl CameraTracker {
             *prev = view.position;
             view.recovered = false;
         }
+        self.warm(frame);
         for i in 0..self.markers.len() {
             if self.markers[i].state == MarkerState::Tracked {
                 self.track_one(i, frame, true);
             }
         }
+    }
+
+    /// Loads one byte of every 64-byte line of the rows around each tracked marker's last
+    /// position (its refinement window and a little more), all of them at once, before
+    /// any filter runs. A frame lent straight from a mapped dump or a camera's buffer is
+    /// not in the CPU's cache; these loads do not depend on each other, so the CPU waits
+    /// for their misses together, where the particles' scattered reads and the window's
+    /// rows would wait for them a few at a time. Changes nothing but the cache.
+    fn warm<T: AsRef<[u8]>>(&self, frame: &YuyvFrame<T>) {
+        let (w, h) = (frame.width() as i32, frame.height() as i32);
+        let mut sink = 0u8;
+        for (m, p) in self.markers.iter().zip(&self.prev) {
+            let (MarkerState::Tracked, Some(p)) = (m.state, p) else {
+                continue;
+            };
+            let r = ((m.radius_q8 * 3 / 2) >> 8).clamp(1, 40) + 6;
+            let (cx, cy) = p.pixel();
+            let (x0, x1) = ((cx - r).max(0), (cx + r).min(w - 1));
+            if x1 < x0 {
+                continue;
+            }
+            for y in (cy - r).max(0)..=(cy + r).min(h - 1) {
+                let row = frame.row(y as u32);
+                let (a, b) = (x0 as usize * 2, x1 as usize * 2 + 1);
+                if let Some(span) = row.get(a..=b) {
+                    for line in span.chunks(64) {
+                        sink ^= line.first().copied().unwrap_or(0);
+                    }
+                    sink ^= span.last().copied().unwrap_or(0);
+                }
+            }
+        }
+        std::hint::black_box(sink);
     }
 
     /// This camera has no frame this step (a live camera is down or its frame found no
