@@ -1,8 +1,9 @@
 //! Where frames come from: [`FrameSource`], and its raw-dump implementation [`DumpSource`].
 //!
 //! A source lends one frame at a time (`next_frame` borrows the source until the next
-//! call), so a V4L2 source can hand out its mmap'd buffer and a dump its one read buffer:
-//! nothing is allocated or copied per frame beyond the read itself.
+//! call), so a V4L2 source can hand out its mmap'd buffer and a dump a slice of its
+//! mapped file (or, where a file cannot be mapped, its one read buffer): nothing is
+//! allocated or copied per frame.
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -312,6 +313,8 @@ pub struct DumpSource {
     trailing: u64,
     next: u64,
     reader: Reader,
+    /// Bytes mapped at once ([`MAP_CHUNK`]; smaller in tests).
+    chunk: u64,
 }
 
 /// Bytes of a dump mapped at once, rounded down to whole frames (at least one): 64 MiB is
@@ -388,6 +391,7 @@ impl DumpSource {
                 first: 0,
                 count: 0,
             },
+            chunk: MAP_CHUNK,
         })
     }
 
@@ -454,6 +458,7 @@ impl DumpSource {
             height,
             frames,
             reader,
+            chunk,
             ..
         } = self;
         let (width, height) = (*width, *height);
@@ -465,7 +470,7 @@ impl DumpSource {
         if let Reader::Mapped { map, first, count } = reader {
             if map.is_none() || seq < *first || seq >= *first + *count {
                 *map = None;
-                let n = (MAP_CHUNK / flen as u64).clamp(1, *frames - seq);
+                let n = (*chunk / flen as u64).clamp(1, *frames - seq);
                 // SAFETY: the mapping is read-only and private to this source, and the
                 // frames lent from it live no longer than the next call (they borrow the
                 // source), when it may be replaced. Its bytes can still change under us
@@ -544,6 +549,39 @@ mod tests {
             seen += 1;
         }
         assert_eq!(seen, 3);
+    }
+
+    /// Every remaining frame of `s`, as bytes.
+    fn all_frames(s: &mut DumpSource) -> Vec<Vec<u8>> {
+        let mut out = Vec::new();
+        while let Some(Lent { meta, frame }) = s.next_frame().unwrap() {
+            assert_eq!(meta.seq as usize, out.len());
+            out.push(frame.bytes().to_vec());
+        }
+        out
+    }
+
+    #[test]
+    fn mapped_chunks_and_plain_reads_lend_the_same_frames() {
+        // 7 frames of 2x2 (8 bytes, so no frame starts on a page boundary) and a partial
+        // one; chunks of 3 frames, so frames 3 and 6 start new mappings.
+        let bytes: Vec<u8> = (0..7 * 8 + 5).map(|i| (i * 7 % 251) as u8).collect();
+        let (_dir, p) = temp("chunks.yuv", &bytes);
+        let expected: Vec<Vec<u8>> = bytes.chunks_exact(8).map(|c| c.to_vec()).collect();
+        let mut mapped = DumpSource::open(&p, 2, 2, 30).unwrap();
+        mapped.chunk = 3 * 8 + 4;
+        assert_eq!(all_frames(&mut mapped), expected);
+        assert!(matches!(
+            mapped.reader,
+            Reader::Mapped {
+                first: 6,
+                count: 1,
+                ..
+            }
+        ));
+        let mut read = DumpSource::open(&p, 2, 2, 30).unwrap();
+        read.reader = Reader::Read(vec![0; 8]);
+        assert_eq!(all_frames(&mut read), expected);
     }
 
     #[test]
