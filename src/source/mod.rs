@@ -299,10 +299,12 @@ impl<L: FrameSource, R: FrameSource> StereoSource for Lockstep<L, R> {
 /// performance section). Where a file cannot be mapped (a file system without mmap, no
 /// address space left), frames are read into one buffer, as before.
 ///
-/// A dump must not be truncated or rewritten while it is being read: a mapped page past
-/// a shortened end raises SIGBUS, which ends the process (like SIGKILL, that loses what
-/// the CSV writers still buffer; see [`crate::run`]'s CSV notes). Write a new recording
-/// to a new folder.
+/// A dump must not be truncated or rewritten while it is being read. The file's length is
+/// checked before each mapped frame is lent, so a dump cut short gives a read error (the
+/// run ends as on any read error, its CSVs flushed); but a mapped page past a shortened
+/// end raises SIGBUS, which ends the process, and a truncation between that check and the
+/// tracker's reads of the frame still does (like SIGKILL, that loses what the CSV writers
+/// still buffer; see [`crate::run`]'s CSV notes). Write a new recording to a new folder.
 pub struct DumpSource {
     path: PathBuf,
     file: File,
@@ -501,6 +503,22 @@ impl DumpSource {
                 first,
                 ..
             } => {
+                // A dump cut short under the mapping would raise SIGBUS on the first
+                // page past its new end. One fstat per frame (about a microsecond)
+                // turns that into an error the run reports like any read error, with
+                // its CSVs flushed; only a truncation in the microseconds between this
+                // check and the tracker's reads still escapes it.
+                let end = (seq + 1) * flen as u64;
+                let len = file.metadata().map_err(io)?.len();
+                if len < end {
+                    return Err(io(std::io::Error::new(
+                        std::io::ErrorKind::UnexpectedEof,
+                        format!(
+                            "the dump shrank to {len} bytes while being read \
+                             (frame {seq} ends at byte {end})"
+                        ),
+                    )));
+                }
                 let at = (seq - *first) as usize * flen;
                 m.get(at..at + flen)
                     .ok_or_else(|| io(std::io::Error::other("frame outside the mapped chunk")))?
@@ -582,6 +600,28 @@ mod tests {
         let mut read = DumpSource::open(&p, 2, 2, 30).unwrap();
         read.reader = Reader::Read(vec![0; 8]);
         assert_eq!(all_frames(&mut read), expected);
+    }
+
+    #[test]
+    fn a_dump_cut_short_while_mapped_is_an_error_not_sigbus() {
+        // 64x64 frames are 8 KiB, two whole pages each: frame 2's pages lie wholly past
+        // the cut, where touching the mapping would raise SIGBUS.
+        let flen = frame_len(64, 64);
+        let bytes: Vec<u8> = (0..4 * flen).map(|i| (i % 251) as u8).collect();
+        let (_dir, p) = temp("cut.yuv", &bytes);
+        let mut s = DumpSource::open(&p, 64, 64, 30).unwrap();
+        let first = s.next_frame().unwrap().unwrap().frame.bytes().to_vec();
+        assert_eq!(first, bytes[..flen]);
+        assert!(matches!(s.reader, Reader::Mapped { count: 4, .. }));
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(&p)
+            .unwrap()
+            .set_len(flen as u64)
+            .unwrap();
+        let e = s.next_frame().err().expect("a cut dump is an error");
+        let e = e.to_string();
+        assert!(e.contains("cut.yuv") && e.contains("shrank"), "{e}");
     }
 
     #[test]
