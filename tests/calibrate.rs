@@ -540,11 +540,35 @@ fn detect_with_truth(spec: &WandSpec) -> (Vec<FrameBalls>, Vec<wand::WandTruth>)
     (frames, truth)
 }
 
-/// Detection errors against the truth where a ball is wholly visible and is its colour's
-/// only candidate: mean vector and RMS (pixels) over the waving and over the hold, per
-/// camera and ball for the hold; over the waving also the mean error toward the other ball
-/// (a bias there changes the wand's apparent length, so the scale and the focal length)
-/// and away from the picture's centre.
+/// The candidate of colour `b` in `view` nearest the truth `want`, if within its radius.
+fn nearest(view: &calib::ViewBalls, b: usize, want: glam::DVec2) -> Option<usize> {
+    view.balls[b]
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.centre.distance(want) < c.radius.max(2.0))
+        .min_by(|x, y| {
+            x.1.centre
+                .distance(want)
+                .total_cmp(&y.1.centre.distance(want))
+        })
+        .map(|(i, _)| i)
+}
+
+/// The truth's pixels and visible fractions of camera `k`.
+fn truth_view(t: &wand::WandTruth, k: usize) -> ([glam::DVec2; 2], [f64; 2]) {
+    if k == 0 {
+        (t.left, t.left_visible)
+    } else {
+        (t.right, t.right_visible)
+    }
+}
+
+/// Detection errors against the truth where a ball is wholly visible and not at the border
+/// (the candidate nearest the truth): mean vector and RMS (pixels) over the waving and over
+/// the hold, per camera and ball for the hold; over the waving also the mean error toward
+/// the other ball (a bias there changes the wand's apparent length, so the scale and the
+/// focal length) and away from the picture's centre, and the RMS along and across the
+/// motion per band of smear.
 fn detection_errors(spec: &WandSpec, frames: &[FrameBalls], truth: &[wand::WandTruth]) -> String {
     let hold_from = spec.frames - spec.hold_frames;
     let centre = glam::DVec2::new(f64::from(spec.width), f64::from(spec.height)) / 2.0;
@@ -553,25 +577,53 @@ fn detection_errors(spec: &WandSpec, frames: &[FrameBalls], truth: &[wand::WandT
         Vec::new(),
         [[Vec::new(), Vec::new()], [Vec::new(), Vec::new()]],
     );
+    // Per smear band: (n, Σ along², Σ across², Σ along, Σ x², Σ y²).
+    const BANDS: [f64; 5] = [1.0, 2.0, 4.0, 8.0, f64::INFINITY];
+    let mut bands = [[0.0f64; 6]; 5];
+    // Per radius band (px at 640 wide: <5, 5-6, 6-7, 7-8, 8-10, >10), sharp balls (smear
+    // < 2 px) only: (n, Σ toward the other ball, Σ outward, Σ x, Σ y).
+    const RADII: [f64; 6] = [5.0, 6.0, 7.0, 8.0, 10.0, f64::INFINITY];
+    let mut radii = [[0.0f64; 5]; 6];
+    let size = f64::from(spec.width) / 640.0;
     for (i, (f, t)) in frames.iter().zip(truth).enumerate() {
         for (k, (view, held)) in f.views.iter().zip(hold.iter_mut()).enumerate() {
-            let (px, vis) = if k == 0 {
-                (t.left, t.left_visible)
-            } else {
-                (t.right, t.right_visible)
-            };
+            let (px, vis) = truth_view(t, k);
             for b in 0..2 {
-                let c = &view.balls[b];
-                if c.len() != 1 || view.regions[b] != 1 || vis[b] < 0.999 || c[0].at_border {
+                let Some(j) = nearest(view, b, px[b]) else {
+                    continue;
+                };
+                let c = view.balls[b][j];
+                if vis[b] < 0.999 || c.at_border || c.rough {
                     continue;
                 }
-                let e = c[0].centre - px[b];
+                let e = c.centre - px[b];
                 if i >= hold_from {
                     held[b].push(e);
                 } else {
                     moving.push(e);
                     along += e.dot((px[1 - b] - px[b]).normalize_or_zero());
                     radial += e.dot((px[b] - centre).normalize_or_zero());
+                    let (prev, next) = (&truth[i.saturating_sub(1)], &truth[i + 1]);
+                    let v = truth_view(next, k).0[b] - truth_view(prev, k).0[b];
+                    let dir = v.try_normalize().unwrap_or(glam::DVec2::X);
+                    let (ea, ec) = (e.dot(dir), e.perp_dot(dir));
+                    let band = BANDS.iter().position(|&m| c.smear_px < m).unwrap_or(4);
+                    if c.smear_px < 2.0 {
+                        let rb = RADII.iter().position(|&m| c.radius / size < m).unwrap_or(5);
+                        let r = &mut radii[rb];
+                        r[0] += 1.0;
+                        r[1] += e.dot((px[1 - b] - px[b]).normalize_or_zero());
+                        r[2] += e.dot((px[b] - centre).normalize_or_zero());
+                        r[3] += e.x;
+                        r[4] += e.y;
+                    }
+                    let s = &mut bands[band];
+                    s[0] += 1.0;
+                    s[1] += ea * ea;
+                    s[2] += ec * ec;
+                    s[3] += ea;
+                    s[4] += e.x * e.x;
+                    s[5] += e.y * e.y;
                 }
             }
         }
@@ -605,7 +657,60 @@ fn detection_errors(spec: &WandSpec, frames: &[FrameBalls], truth: &[wand::WandT
             );
         }
     }
+    s += "\n  by smear (px): n, rms along/across the motion, mean along, rms x/y:";
+    let mut lo = 0.0;
+    for (hi, b) in BANDS.iter().zip(&bands) {
+        let n = b[0].max(1.0);
+        s += &format!(
+            "\n    {lo:>2}-{hi:<3}: {:>4} {:.3}/{:.3} {:+.3} {:.3}/{:.3}",
+            b[0],
+            (b[1] / n).sqrt(),
+            (b[2] / n).sqrt(),
+            b[3] / n,
+            (b[4] / n).sqrt(),
+            (b[5] / n).sqrt()
+        );
+        lo = *hi;
+    }
+    s += "\n  sharp by radius (px at 640): n, mean toward the other ball, outward, x, y:";
+    let mut lo = 0.0;
+    for (hi, r) in RADII.iter().zip(&radii) {
+        let n = r[0].max(1.0);
+        s += &format!(
+            "\n    {lo:>2}-{hi:<3}: {:>4} {:+.3} {:+.3} {:+.3} {:+.3}",
+            r[0],
+            r[1] / n,
+            r[2] / n,
+            r[3] / n,
+            r[4] / n
+        );
+        lo = *hi;
+    }
     s
+}
+
+/// The oracle (`CALIB_ORACLE=σ`): every ball's candidate nearest the truth gets the true
+/// centre plus Gaussian noise of σ pixels per axis, so the adjustment's own error at this
+/// recording's geometry and frame selection can be told from the detection's.
+fn oracle(frames: &mut [FrameBalls], truth: &[wand::WandTruth], sigma: f64, seed: u64) {
+    use rand::RngCore;
+    let mut g = rand_pcg::Pcg32::new(seed, 0x0c1e);
+    let mut unit = move || (f64::from(g.next_u32()) + 0.5) / 4_294_967_296.0;
+    let mut gauss = move || {
+        let (u, v) = (unit(), unit());
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    for (f, t) in frames.iter_mut().zip(truth) {
+        for (k, view) in f.views.iter_mut().enumerate() {
+            let (px, _) = truth_view(t, k);
+            for (b, want) in px.into_iter().enumerate() {
+                if let Some(j) = nearest(view, b, want) {
+                    let n = glam::DVec2::new(gauss(), gauss()) * sigma;
+                    view.balls[b][j].centre = want + n;
+                }
+            }
+        }
+    }
 }
 
 /// Median 3D distance (mm) between points of the person's volume triangulated with `got`
@@ -683,7 +788,8 @@ fn distractors_of_the_wand_colours_are_never_taken_for_a_ball() {
 
 #[test]
 #[ignore = "measurement matrix: CALIB_CASES=\"presets/640/front/empty,wide/320/side/room/n3\" \
-            (see parse_case); run with --release --ignored --nocapture"]
+            (see parse_case), CALIB_ORACLE=σ for true centres plus noise (see oracle); run \
+            with --release --ignored --nocapture"]
 fn measure_matrix() {
     let cases = std::env::var("CALIB_CASES").unwrap_or_else(|_| {
         "presets/640/front/empty,presets/320/front/empty,presets/640/side/empty,\
@@ -693,7 +799,11 @@ fn measure_matrix() {
     });
     for case in cases.split(',').map(str::trim).filter(|c| !c.is_empty()) {
         let spec = parse_case(case);
-        let (frames, truth) = detect_with_truth(&spec);
+        let (mut frames, truth) = detect_with_truth(&spec);
+        let det = detection_errors(&spec, &frames, &truth);
+        if let Ok(sigma) = std::env::var("CALIB_ORACLE") {
+            oracle(&mut frames, &truth, sigma.parse().unwrap(), spec.seed);
+        }
         let params = WandParams {
             length: wand::LENGTH,
             ball_diameter: wand::BALL_DIAMETER,
@@ -704,7 +814,7 @@ fn measure_matrix() {
         let got = calib::calibrate(&frames, spec.width, spec.height, &params);
         let secs = t.elapsed().as_secs_f64();
         eprintln!("== {case}");
-        eprintln!("  {}", detection_errors(&spec, &frames, &truth));
+        eprintln!("  {det}");
         match got {
             Err(e) => eprintln!("  FAILED: {e}"),
             Ok(c) => {
