@@ -188,15 +188,22 @@ fn calibrates_the_rendered_wand_and_tracks_like_the_true_rig() {
     let got = StereoCalibration::load(&out).unwrap();
     let truth = spec.true_calibration();
     let e = errors(&got, &truth);
-    let cal = calibrate_in_memory(&spec);
-    // The binary and the library agree (the file's rotation is re-orthonormalised on load).
-    for e in errors(&cal.stereo, &got) {
-        assert!(
-            e.fx_rel.abs() < 1e-12 && e.centre_mm < 1e-9 && e.rotation_deg < 1e-5,
-            "{e:?}"
-        );
+    // Under emulation the recording is not rendered and detected a second time in memory:
+    // the accuracy below is the binary's, and the library call is the same code.
+    if !common::skip_when_emulated(
+        "the in-memory calibration and the tracking comparison",
+        "the same calibration code again, and tracking that tests/robust.rs runs",
+    ) {
+        let cal = calibrate_in_memory(&spec);
+        // The binary and the library agree (the file's rotation is re-orthonormalised on load).
+        for e in errors(&cal.stereo, &got) {
+            assert!(
+                e.fx_rel.abs() < 1e-12 && e.centre_mm < 1e-9 && e.rotation_deg < 1e-5,
+                "{e:?}"
+            );
+        }
+        print("preset rig, 300 frames", &cal, &e);
     }
-    print("preset rig, 300 frames", &cal, &e);
     assert_within(&e, 1.0);
     assert!(std::fs::metadata(&plot).unwrap().len() > 10_000);
 
@@ -231,6 +238,9 @@ fn calibrates_the_rendered_wand_and_tracks_like_the_true_rig() {
     assert!(err.contains("does not fit this recording"), "{err}");
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
 
+    if common::emulated() {
+        return;
+    }
     let m = tracking_median(&spec, &got, &dir);
     // The issue's target is 1 mm. Measured here 0.996 mm (1.08 before the scene renderer's
     // rework): a 0.8 mm common offset in depth (the hold's origin: a 0.02-0.03 px disparity
@@ -309,6 +319,13 @@ fn tracking_median(spec: &WandSpec, got: &StereoCalibration, dir: &Path) -> f64 
 
 #[test]
 fn recovers_other_rigs() {
+    if common::skip_when_emulated(
+        "the long and wide rigs",
+        "the calibration code of calibrates_the_rendered_wand_and_tracks_like_the_true_rig \
+         on other rig constants",
+    ) {
+        return;
+    }
     // Narrower lenses, a 0.9 m uneven baseline, rolled cameras: the issue's targets.
     let spec = base().with_rig(WandRig::long());
     let c = calibrate_in_memory(&spec);
@@ -425,6 +442,28 @@ fn bad_input_is_one_line_and_writes_nothing() {
         &out,
         "missing.yuv",
     );
+    // And the good one writes (at 320x240 the balls are 3-4 px: it calibrates, less well).
+    let o = run(&[
+        "calibrate",
+        "--config",
+        good.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(StereoCalibration::load(&out).is_ok());
+    // --out is needed unless verifying.
+    let o = run(&["calibrate", "--config", good.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    // The degenerate recordings: each is rendered and detected whole before the geometry
+    // refuses it, and the one-line contract is the one of the cases above.
+    if common::skip_when_emulated(
+        "the plane, line and no-hold recordings",
+        "the same error path as above, reached by the same geometry code",
+    ) {
+        return;
+    }
     fails(
         &render("plane", &small().with_path(WandPath::Plane)),
         &out,
@@ -440,20 +479,6 @@ fn bad_input_is_one_line_and_writes_nothing() {
         &out,
         "no still upright hold",
     );
-    // And the good one writes (at 320x240 the balls are 3-4 px: it calibrates, less well).
-    let o = run(&[
-        "calibrate",
-        "--config",
-        good.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(StereoCalibration::load(&out).is_ok());
-    // --out is needed unless verifying.
-    let o = run(&["calibrate", "--config", good.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(2));
 }
 
 #[test]

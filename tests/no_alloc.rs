@@ -50,10 +50,21 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static ALLOC: Counting = Counting;
 
+/// `spec` at 320x240 under emulation (`common::emulated`), as it is natively otherwise: the
+/// buffers are sized from the config either way, so what allocates per frame does not
+/// depend on the size, and a quarter of the pixels is a quarter of qemu-user's time.
+fn half_size_when_emulated(spec: scene::SceneSpec) -> scene::SceneSpec {
+    if common::emulated() {
+        spec.with_size(320, 240)
+    } else {
+        spec
+    }
+}
+
 #[test]
 fn tracking_loop_allocates_nothing_after_warm_up() {
     let dir = common::temp_dir("no-alloc");
-    let mut spec = scene::preset("occlusion").expect("occlusion preset");
+    let mut spec = half_size_when_emulated(scene::preset("occlusion").expect("occlusion preset"));
     spec.frames = 140;
     let config = scene::write_recording(&spec, &dir).unwrap();
     // Outputs too: native packets and VMC bundles to loopback sockets nobody reads.
@@ -107,7 +118,7 @@ fn tracking_loop_allocates_nothing_after_warm_up() {
 #[test]
 fn overlay_dumps_and_plot_samples_allocate_nothing_per_frame() {
     let dir = common::temp_dir("no-alloc-vis");
-    let mut spec = scene::preset("occlusion").expect("occlusion preset");
+    let mut spec = half_size_when_emulated(scene::preset("occlusion").expect("occlusion preset"));
     spec.frames = 60;
     let config = scene::write_recording(&spec, &dir).unwrap();
     let opts = TrackOptions {

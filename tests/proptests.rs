@@ -33,13 +33,7 @@ fn config() -> PtConfig {
     let cases = std::env::var("PROPTEST_CASES")
         .ok()
         .and_then(|c| c.parse().ok())
-        .unwrap_or_else(|| {
-            if std::env::var_os(common::RUNNER_ENV).is_some_and(|r| !r.is_empty()) {
-                64
-            } else {
-                256
-            }
-        });
+        .unwrap_or_else(|| if common::emulated() { 64 } else { 256 });
     PtConfig {
         cases,
         // Failures are printed, shrunk; no regression files written into the tree.

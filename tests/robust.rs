@@ -3,6 +3,9 @@
 //! OpenCV-style blob tracker) where it runs, both tables printed
 //! (`cargo test --test robust -- --nocapture`).
 //!
+//! Under emulation (qemu-user in `.ci/run`) only `crossing_320`, `shaded` and the peer's
+//! T-pose run: see `common::emulated` and docs/cross.md.
+//!
 //! Every run asserts what holds whatever a tracker does (every frame scored, every marker
 //! visible, the truth self-consistent) and [`Targets`] for the tracker: the issue's
 //! targets, with the measured margin noted at each test. The default runs are at 320x240
@@ -203,6 +206,14 @@ fn shaded() {
 /// Measured: lost 0.25 %, 3D median 7.8 mm, 2D p95 0.62 px, back after 1.0 frames (mean).
 #[test]
 fn room_320() {
+    if common::skip_when_emulated(
+        "room_320",
+        "crossing_320 is the hard scene at 320x240 the emulated runs track and score, \
+         tests/no_alloc.rs tracks this room at 320x240 from its first frame, and \
+         tests/determinism.rs holds the decisions equal to x86_64's",
+    ) {
+        return;
+    }
     let (ours, _) = measure(&small("room"));
     // 3D at 320x240 is half as precise (a disparity step is twice the depth): 8 mm is
     // the target at 640x480 (2.4 mm there); here the measured 7.8 mm is the bound's edge.
@@ -234,10 +245,18 @@ fn crossing_320() {
 }
 
 /// The long preset at 320x240, the tracker only (the peer's run of it is `dance_320_peer`
-/// and `dance_640`): about 4 s of the default suite natively, a minute or more under qemu.
+/// and `dance_640`): about 4 s of the default suite natively, minutes under qemu, so the
+/// emulated runs skip it (`common::skip_when_emulated`).
 /// Measured: lost 1.45 %, 0 swaps, longest wrong run 1 frame, 3D median 8.3 mm.
 #[test]
 fn dance_320() {
+    if common::skip_when_emulated(
+        "dance_320",
+        "room_320 and crossing_320 run the same tracker on hard scenes at this size, and \
+         tests/determinism.rs holds its decisions equal to x86_64's",
+    ) {
+        return;
+    }
     let (ours, _) = measure_with(&small("dance"), false);
     assert_targets(
         &ours,

@@ -392,7 +392,7 @@ fn save_under_the_units_command_line_writes_only_the_state_directory() {
 /// How long a stop may take from the signal to the exit: a second, more under qemu-user
 /// (which emulates every instruction of the exit path too).
 fn stop_limit() -> Duration {
-    if std::env::var_os(common::RUNNER_ENV).is_some_and(|r| !r.is_empty()) {
+    if common::emulated() {
         Duration::from_secs(4)
     } else {
         Duration::from_secs(1)

@@ -98,6 +98,14 @@ fn report(s: &Scenes, p: Option<SmoothingParams>) -> (f64, f64, usize) {
 
 #[test]
 fn default_smoothing_cuts_jitter_at_rest_with_little_lag() {
+    if common::skip_when_emulated(
+        "the smoothing measurement",
+        "its cost is tracking two 640x480 scenes, which tests/tracking.rs and \
+         tests/determinism.rs do; the filter's own arithmetic is src/pose/smooth.rs's unit \
+         tests, which run everywhere",
+    ) {
+        return;
+    }
     let s = scenes();
     let (j0, e0, l0) = report(&s, None);
     let (j1, e1, l1) = report(&s, Some(SmoothingParams::default()));

@@ -2,6 +2,9 @@
 //! renderer's ground truth: accuracy, the paper's Fig. 2 (recovery) and Fig. 3
 //! (same-colour restriction), occlusion, and the whole pipeline's 3D and angle error.
 //! Each test prints what it measured (`cargo test -- --nocapture` shows it).
+//!
+//! Under emulation (qemu-user in `.ci/run`) the tests that track a 640x480 scene twice or
+//! at length are skipped: see `common::emulated` and docs/cross.md.
 
 mod common;
 
@@ -89,6 +92,12 @@ fn held_fraction(
 
 #[test]
 fn fig2_abrupt_reversals_need_recovery() {
+    if common::skip_when_emulated(
+        "fig2 (swing, tracked twice at 640x480)",
+        "the tracker's integer decisions are the same on every CPU (tests/determinism.rs)",
+    ) {
+        return;
+    }
     let spec = scene::preset("swing").unwrap();
     let rec = record("swing", &spec);
     let i = busiest_marker(&rec);
@@ -112,6 +121,12 @@ fn fig2_abrupt_reversals_need_recovery() {
 
 #[test]
 fn fig3_same_colour_markers_passing_close_keep_their_identity() {
+    if common::skip_when_emulated(
+        "fig3 (cross, tracked twice at 640x480)",
+        "the tracker's integer decisions are the same on every CPU (tests/determinism.rs)",
+    ) {
+        return;
+    }
     let spec = scene::preset("cross").unwrap();
     let rec = record("cross", &spec);
     let (l, r) = (rec.marker("l_hand"), rec.marker("r_hand"));
@@ -243,6 +258,12 @@ fn occluded_marker_is_unknown_while_hidden_and_returns() {
 
 #[test]
 fn whole_pipeline_3d_and_angle_error_on_moving_arms() {
+    if common::skip_when_emulated(
+        "the arms scene at 640x480",
+        "tests/robust.rs crossing_320 asserts a hard scene's 3D and angle errors there",
+    ) {
+        return;
+    }
     let spec = scene::preset("arms").unwrap();
     let rec = record("arms", &spec);
     let out = rec.track(|_| {});

@@ -44,6 +44,34 @@ pub fn bin() -> Command {
     }
 }
 
+/// Whether this test binary runs under an emulator: `$MARKER_MOCAP_TEST_RUNNER` is set and
+/// not empty, as `.ci/run` sets it for the aarch64 and armv7 runs under qemu-user.
+///
+/// The one policy for what the emulated runs (10 to 30 times slower than native) leave out,
+/// written down in docs/cross.md ("What runs under emulation"): a test whose cost is
+/// scene rendering and tracking that the emulated run already does once, on the same code
+/// and with the same integer maths, keeps its cheap checks under emulation and skips the
+/// repeat through [`skip_when_emulated`]. What is architecture-specific always runs: the
+/// golden trace (`tests/determinism.rs`), the no-allocation tests, the library's unit
+/// tests, a hard scene at 320x240 (`tests/robust.rs`), the calibration's numerics and the
+/// command-line contract (exit codes, one-line errors, files written or not).
+///
+/// To see natively what an emulated run does: `MARKER_MOCAP_TEST_RUNNER=env cargo test`.
+pub fn emulated() -> bool {
+    std::env::var_os(RUNNER_ENV).is_some_and(|r| !r.is_empty())
+}
+
+/// `true` under emulation (see [`emulated`]), after printing a `SKIPPED under emulation`
+/// line naming `what` and `why` it is architecture-independent; the caller then returns or
+/// leaves that part out. Natively always `false`: nothing is skipped on x86_64 (or on a Pi).
+pub fn skip_when_emulated(what: &str, why: &str) -> bool {
+    let skip = emulated();
+    if skip {
+        eprintln!("SKIPPED under emulation: {what} ({why}; docs/cross.md)");
+    }
+    skip
+}
+
 /// Whether serial ports can be opened here. Under qemu-user they cannot: Debian 12's
 /// qemu 7.2 does not emulate the termios2 ioctls (TCGETS2/TCSETS2) that the serialport
 /// crate uses to set the baud rate, so every open fails with ENOSYS ("Function not
