@@ -1,11 +1,11 @@
 //! Where frames come from: [`FrameSource`], and its raw-dump implementation [`DumpSource`].
 //!
 //! A source lends one frame at a time (`next_frame` borrows the source until the next
-//! call), so a V4L2 source can hand out its mmap'd buffer and a dump its one read buffer:
-//! nothing is allocated or copied per frame beyond the read itself.
+//! call), so a V4L2 source can hand out its mmap'd buffer and a dump a slice of its
+//! mapped file (or, where a file cannot be mapped, its one read buffer): nothing is
+//! allocated or copied per frame.
 
 use std::fs::File;
-use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use crate::frame::{frame_len, FrameMeta, YuyvFrame};
@@ -290,6 +290,21 @@ impl<L: FrameSource, R: FrameSource> StereoSource for Lockstep<L, R> {
 ///
 /// A file whose size is not a whole number of frames is read up to its last whole frame;
 /// [`DumpSource::warning`] says so, once, for the caller to print.
+///
+/// **Reading.** The file is memory-mapped, [`MAP_CHUNK`] bytes of whole frames at a time,
+/// and each frame is lent straight from the mapping: the tracker reads only the windows
+/// around its markers, so most of a frame's pages are never touched, and nothing is
+/// copied. Reading each 614 kB frame into a buffer instead cost the kernel's copy of every
+/// byte, about a quarter of a whole `track` run on the `dance` preset (see the README's
+/// performance section). Where a file cannot be mapped (a file system without mmap, no
+/// address space left), frames are read into one buffer, as before.
+///
+/// A dump must not be truncated or rewritten while it is being read. The file's length is
+/// checked before each mapped frame is lent, so a dump cut short gives a read error (the
+/// run ends as on any read error, its CSVs flushed); but a mapped page past a shortened
+/// end raises SIGBUS, which ends the process, and a truncation between that check and the
+/// tracker's reads of the frame still does (like SIGKILL, that loses what the CSV writers
+/// still buffer; see [`crate::run`]'s CSV notes). Write a new recording to a new folder.
 pub struct DumpSource {
     path: PathBuf,
     file: File,
@@ -299,7 +314,28 @@ pub struct DumpSource {
     frames: u64,
     trailing: u64,
     next: u64,
-    buf: Vec<u8>,
+    reader: Reader,
+    /// Bytes mapped at once ([`MAP_CHUNK`]; smaller in tests).
+    chunk: u64,
+}
+
+/// Bytes of a dump mapped at once, rounded down to whole frames (at least one): 64 MiB is
+/// about 100 frames at 640x480, one map and unmap per three seconds of a recording, and
+/// bounds the address space and resident pages a long recording takes (armv7 has 3 GiB
+/// of address space in all).
+pub const MAP_CHUNK: u64 = 64 << 20;
+
+/// How [`DumpSource`] gets its frames.
+enum Reader {
+    /// Frames `first..first + count` of the file, mapped read-only (`None` before the
+    /// first frame and after a mapping failed).
+    Mapped {
+        map: Option<memmap2::Mmap>,
+        first: u64,
+        count: u64,
+    },
+    /// The file could not be mapped: each frame is read into this buffer.
+    Read(Vec<u8>),
 }
 
 impl DumpSource {
@@ -352,7 +388,12 @@ impl DumpSource {
             frames: len / flen,
             trailing: len % flen,
             next: 0,
-            buf: vec![0; flen as usize],
+            reader: Reader::Mapped {
+                map: None,
+                first: 0,
+                count: 0,
+            },
+            chunk: MAP_CHUNK,
         })
     }
 
@@ -397,27 +438,102 @@ impl FrameSource for DumpSource {
         if self.next >= self.frames {
             return Ok(None);
         }
-        self.file
-            .read_exact(&mut self.buf)
-            .map_err(|error| SourceError::Io {
-                path: self.path.clone(),
-                error,
-            })?;
         let seq = self.next;
         self.next += 1;
         let meta = FrameMeta {
             seq,
             t_us: seq * 1_000_000 / self.fps as u64,
         };
-        // The buffer was allocated with exactly frame_len(width, height) bytes.
-        let frame =
-            YuyvFrame::new_checked(&self.buf[..], self.width, self.height).map_err(|e| {
-                SourceError::Io {
-                    path: self.path.clone(),
-                    error: std::io::Error::other(e),
-                }
-            })?;
+        let frame = self.frame(seq)?;
         Ok(Some(Lent { meta, frame }))
+    }
+}
+
+impl DumpSource {
+    /// Frame `seq`: from the mapping (mapping the chunk that holds it first, if need be),
+    /// or read into the buffer.
+    fn frame(&mut self, seq: u64) -> Result<YuyvFrame<&[u8]>, SourceError> {
+        let DumpSource {
+            path,
+            file,
+            width,
+            height,
+            frames,
+            reader,
+            chunk,
+            ..
+        } = self;
+        let (width, height) = (*width, *height);
+        let flen = frame_len(width, height);
+        let io = |error| SourceError::Io {
+            path: path.clone(),
+            error,
+        };
+        if let Reader::Mapped { map, first, count } = reader {
+            if map.is_none() || seq < *first || seq >= *first + *count {
+                *map = None;
+                let n = (*chunk / flen as u64).clamp(1, *frames - seq);
+                // SAFETY: the mapping is read-only and private to this source, and the
+                // frames lent from it live no longer than the next call (they borrow the
+                // source), when it may be replaced. Its bytes can still change under us
+                // if another process writes the file, or vanish (SIGBUS) if it truncates
+                // it: a dump is a finished recording that nothing writes while it is
+                // tracked (see the type's docs); a changed byte is only a changed pixel
+                // value to the readers, which index by checked row and column.
+                let mapped = unsafe {
+                    memmap2::MmapOptions::new()
+                        .offset(seq * flen as u64)
+                        .len(n as usize * flen)
+                        .map(&*file)
+                };
+                match mapped {
+                    Ok(m) => {
+                        // Read ahead of the frames; drop the pages behind.
+                        let _ = m.advise(memmap2::Advice::Sequential);
+                        (*map, *first, *count) = (Some(m), seq, n);
+                    }
+                    // Not mappable here: read from now on (one allocation, this once).
+                    Err(_) => *reader = Reader::Read(vec![0; flen]),
+                }
+            }
+        }
+        let bytes: &[u8] = match reader {
+            Reader::Mapped {
+                map: Some(m),
+                first,
+                ..
+            } => {
+                // A dump cut short under the mapping would raise SIGBUS on the first
+                // page past its new end. One fstat per frame (about a microsecond)
+                // turns that into an error the run reports like any read error, with
+                // its CSVs flushed; only a truncation in the microseconds between this
+                // check and the tracker's reads still escapes it.
+                let end = (seq + 1) * flen as u64;
+                let len = file.metadata().map_err(io)?.len();
+                if len < end {
+                    return Err(io(std::io::Error::new(
+                        std::io::ErrorKind::UnexpectedEof,
+                        format!(
+                            "the dump shrank to {len} bytes while being read \
+                             (frame {seq} ends at byte {end})"
+                        ),
+                    )));
+                }
+                let at = (seq - *first) as usize * flen;
+                m.get(at..at + flen)
+                    .ok_or_else(|| io(std::io::Error::other("frame outside the mapped chunk")))?
+            }
+            Reader::Mapped { map: None, .. } => {
+                return Err(io(std::io::Error::other("dump not mapped")))
+            }
+            Reader::Read(buf) => {
+                use std::os::unix::fs::FileExt as _;
+                file.read_exact_at(buf, seq * flen as u64).map_err(io)?;
+                &buf[..]
+            }
+        };
+        // `bytes` is exactly frame_len(width, height) long.
+        YuyvFrame::new_checked(bytes, width, height).map_err(|e| io(std::io::Error::other(e)))
     }
 }
 
@@ -451,6 +567,61 @@ mod tests {
             seen += 1;
         }
         assert_eq!(seen, 3);
+    }
+
+    /// Every remaining frame of `s`, as bytes.
+    fn all_frames(s: &mut DumpSource) -> Vec<Vec<u8>> {
+        let mut out = Vec::new();
+        while let Some(Lent { meta, frame }) = s.next_frame().unwrap() {
+            assert_eq!(meta.seq as usize, out.len());
+            out.push(frame.bytes().to_vec());
+        }
+        out
+    }
+
+    #[test]
+    fn mapped_chunks_and_plain_reads_lend_the_same_frames() {
+        // 7 frames of 2x2 (8 bytes, so no frame starts on a page boundary) and a partial
+        // one; chunks of 3 frames, so frames 3 and 6 start new mappings.
+        let bytes: Vec<u8> = (0..7 * 8 + 5).map(|i| (i * 7 % 251) as u8).collect();
+        let (_dir, p) = temp("chunks.yuv", &bytes);
+        let expected: Vec<Vec<u8>> = bytes.chunks_exact(8).map(|c| c.to_vec()).collect();
+        let mut mapped = DumpSource::open(&p, 2, 2, 30).unwrap();
+        mapped.chunk = 3 * 8 + 4;
+        assert_eq!(all_frames(&mut mapped), expected);
+        assert!(matches!(
+            mapped.reader,
+            Reader::Mapped {
+                first: 6,
+                count: 1,
+                ..
+            }
+        ));
+        let mut read = DumpSource::open(&p, 2, 2, 30).unwrap();
+        read.reader = Reader::Read(vec![0; 8]);
+        assert_eq!(all_frames(&mut read), expected);
+    }
+
+    #[test]
+    fn a_dump_cut_short_while_mapped_is_an_error_not_sigbus() {
+        // 64x64 frames are 8 KiB, two whole pages each: frame 2's pages lie wholly past
+        // the cut, where touching the mapping would raise SIGBUS.
+        let flen = frame_len(64, 64);
+        let bytes: Vec<u8> = (0..4 * flen).map(|i| (i % 251) as u8).collect();
+        let (_dir, p) = temp("cut.yuv", &bytes);
+        let mut s = DumpSource::open(&p, 64, 64, 30).unwrap();
+        let first = s.next_frame().unwrap().unwrap().frame.bytes().to_vec();
+        assert_eq!(first, bytes[..flen]);
+        assert!(matches!(s.reader, Reader::Mapped { count: 4, .. }));
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(&p)
+            .unwrap()
+            .set_len(flen as u64)
+            .unwrap();
+        let e = s.next_frame().err().expect("a cut dump is an error");
+        let e = e.to_string();
+        assert!(e.contains("cut.yuv") && e.contains("shrank"), "{e}");
     }
 
     #[test]
