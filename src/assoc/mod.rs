@@ -539,10 +539,29 @@ impl Assoc {
                 else {
                     continue;
                 };
-                let (Some(a), Some(b)) = (self.memory[i].world, self.memory[j].world) else {
+                let Some((e, err)) = self.triangulate(cal, p, q) else {
                     continue;
                 };
-                let Some((e, err)) = self.triangulate(cal, p, q) else {
+                if err > ONE_BALL_PX {
+                    continue;
+                }
+                // One marker's segments and motion take the point, the other's rule it
+                // out: the ball is the first one's, seen in both cameras, and the second
+                // one's filter followed it in one (as the hands parted).
+                match (self.fits(i, &e), self.fits(j, &e)) {
+                    (Some(true), Some(false)) => {
+                        right.swap_markers(i, j);
+                        self.give_ball(i, j, e);
+                        continue;
+                    }
+                    (Some(false), Some(true)) => {
+                        left.swap_markers(i, j);
+                        self.give_ball(j, i, e);
+                        continue;
+                    }
+                    _ => {}
+                }
+                let (Some(a), Some(b)) = (self.memory[i].world, self.memory[j].world) else {
                     continue;
                 };
                 let tol = ONE_BALL_M + STEREO_SIGMAS * e.sigma_depth;
@@ -559,6 +578,33 @@ impl Assoc {
                 self.veto(k, side, left, right);
             }
         }
+    }
+
+    /// Whether point `e` fits marker `i`'s segments to accepted neighbours and its
+    /// prediction; `None` with nothing to check it against.
+    fn fits(&self, i: usize, e: &PointEstimate) -> Option<bool> {
+        let (shells, near) = self.constraints(i);
+        if shells.is_empty() && near.is_none() {
+            return None;
+        }
+        Some(recover::constraint_cost(e, &shells, near, 1.0).is_some())
+    }
+
+    /// After a swap in one camera (see [`Assoc::check_one_ball`]): marker `k` is seen in
+    /// both at point `e`, its sibling `other` in neither (its view was `k`'s ball).
+    fn give_ball(&mut self, k: usize, other: usize, e: PointEstimate) {
+        let w = &mut self.work[k];
+        w.live = [true, true];
+        w.est = Some(e);
+        w.accepted = true;
+        w.respawned = true;
+        w.reason = None;
+        let o = &mut self.work[other];
+        o.live = [false, false];
+        o.est = None;
+        o.accepted = false;
+        o.one_view_ok = [false, false];
+        o.reason = Some(Reason::Hidden);
     }
 
     /// Whether marker `i`'s view in `side` sits on the image of a known distractor of its

@@ -34,6 +34,16 @@ const PASSES: usize = 3;
 /// A pixel rectangle `[x0, y0, x1, y1]` (inclusive), or `None` for the whole frame.
 type Window = Option<[i32; 4]>;
 
+/// See [`Assoc::exchange`]: `i` takes the regions `blobs` its sibling is on, the sibling
+/// takes `sibling_blobs`.
+struct Exchange {
+    blobs: [Blob; 2],
+    pairing: Pairing,
+    sibling: usize,
+    sibling_blobs: [Blob; 2],
+    sibling_pairing: Pairing,
+}
+
 fn union(a: Option<Window>, b: Window) -> Option<Window> {
     match (a, b) {
         (None, w) => Some(w),
@@ -115,6 +125,23 @@ impl Assoc {
                         }
                         (None, None) => None,
                     }
+                    .and_then(|w| {
+                        // And around same-colour siblings tracked in both views, for an
+                        // exchange (see `exchange`).
+                        let mut acc: Window = Some(w);
+                        for j in 0..self.n {
+                            let wj = self.work[j];
+                            let sibling = j != i && self.group[j] == self.group[i];
+                            if !(sibling && wj.live[0] && wj.live[1]) {
+                                continue;
+                            }
+                            if let Some(e) = wj.est.map(|e| e.x).or(self.memory[j].world) {
+                                let around = window_of(cam, &[(e, REACH_M + radius)], tw, th);
+                                acc = union(Some(acc), around).flatten();
+                            }
+                        }
+                        acc
+                    })
                 };
                 let p = &mut plan[side.index()];
                 p.0 |= bit;
@@ -201,50 +228,176 @@ impl Assoc {
                     }
                     self.recover_pair(i, left, right, cal)
                 };
-                let Some((lb, rb, pairing)) = found else {
-                    continue;
-                };
-                // A sibling whose view sat on the ball taken is behind it.
-                for (b, side) in [(lb, Side::Left), (rb, Side::Right)] {
-                    let t = match side {
-                        Side::Left => &*left,
-                        Side::Right => &*right,
-                    };
-                    if let Some(j) = b.and_then(|b| self.claimant(i, side, t, &b)) {
-                        self.work[j].accepted = false;
-                        self.work[j].est = None;
-                        self.work[j].reason = Some(super::Reason::Hidden);
-                        for s in [Side::Left, Side::Right] {
-                            if self.work[j].live[s.index()] {
-                                self.veto(j, s, left, right);
+                if let Some((lb, rb, pairing)) = found {
+                    // A sibling whose view sat on the ball taken is behind it.
+                    for (b, side) in [(lb, Side::Left), (rb, Side::Right)] {
+                        let t = match side {
+                            Side::Left => &*left,
+                            Side::Right => &*right,
+                        };
+                        if let Some(j) = b.and_then(|b| self.claimant(i, side, t, &b)) {
+                            self.work[j].accepted = false;
+                            self.work[j].est = None;
+                            self.work[j].reason = Some(super::Reason::Hidden);
+                            for s in [Side::Left, Side::Right] {
+                                if self.work[j].live[s.index()] {
+                                    self.veto(j, s, left, right);
+                                }
                             }
                         }
                     }
+                    self.take(i, lb, rb, &pairing, left, right, lf, rf, cal);
+                } else if !(live[0] || live[1]) && scanned[0] && scanned[1] {
+                    let Some(x) = self.exchange(i, left, right, cal) else {
+                        continue;
+                    };
+                    // The sibling first: its respawn frees the ball `i` takes.
+                    let [al, ar] = x.sibling_blobs;
+                    self.take(
+                        x.sibling,
+                        Some(al),
+                        Some(ar),
+                        &x.sibling_pairing,
+                        left,
+                        right,
+                        lf,
+                        rf,
+                        cal,
+                    );
+                    let [bl, br] = x.blobs;
+                    self.take(i, Some(bl), Some(br), &x.pairing, left, right, lf, rf, cal);
+                } else {
+                    continue;
                 }
-                if let (Some(b), Some(f)) = (lb, lf) {
-                    left.respawn(i, &b, f, true);
-                }
-                if let (Some(b), Some(f)) = (rb, rf) {
-                    right.respawn(i, &b, f, true);
-                }
-                let u = cal.uncertainty(pairing.world, self.params.pixel_sigma);
-                let w = &mut self.work[i];
-                w.live = [left.is_tracked(i), right.is_tracked(i)];
-                w.respawned = true;
-                w.accepted = true;
-                w.reason = None;
-                w.est = Some(PointEstimate {
-                    x: pairing.world,
-                    view: u.view,
-                    sigma_lateral: u.lateral,
-                    sigma_depth: u.depth,
-                });
                 progress = true;
             }
             if !progress {
                 break;
             }
         }
+    }
+
+    /// Respawns marker `i` on the regions found for it (either may be `None`: that view
+    /// is kept) and notes it as found this frame at `pairing`'s point.
+    #[allow(clippy::too_many_arguments)]
+    fn take<T: AsRef<[u8]>>(
+        &mut self,
+        i: usize,
+        lb: Option<Blob>,
+        rb: Option<Blob>,
+        pairing: &Pairing,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        lf: Option<&YuyvFrame<T>>,
+        rf: Option<&YuyvFrame<T>>,
+        cal: &StereoCalibration,
+    ) {
+        if let (Some(b), Some(f)) = (lb, lf) {
+            left.respawn(i, &b, f, true);
+        }
+        if let (Some(b), Some(f)) = (rb, rf) {
+            right.respawn(i, &b, f, true);
+        }
+        let u = cal.uncertainty(pairing.world, self.params.pixel_sigma);
+        let w = &mut self.work[i];
+        w.live = [left.is_tracked(i), right.is_tracked(i)];
+        w.respawned = true;
+        w.accepted = true;
+        w.reason = None;
+        w.est = Some(PointEstimate {
+            x: pairing.world,
+            view: u.view,
+            sigma_lateral: u.lateral,
+            sigma_depth: u.depth,
+        });
+    }
+
+    /// Marker `i` is lost in both views and no free pair of regions fits it, but the pair a
+    /// same-colour sibling `j` is tracked on does, and a free pair fits `j`: the two hands
+    /// met, one hid the other, and as they parted `j`'s filter followed `i`'s ball (the
+    /// filters see colour only). Both markers explained, each within its own segments,
+    /// reach and motion, beats `j` where it is and `i` unexplained: the exchange is taken
+    /// when `i`'s cost there plus `j`'s at the free pair is below `j`'s where it is plus
+    /// `i`'s number of constraint terms (what `i` at the edge of every tolerance would
+    /// cost). Needs something to check `i` against.
+    fn exchange(
+        &self,
+        i: usize,
+        left: &CameraTracker,
+        right: &CameraTracker,
+        cal: &StereoCalibration,
+    ) -> Option<Exchange> {
+        let g = left.group_of(i)?;
+        if g >= MAX_GROUPS_PER_SCAN {
+            return None;
+        }
+        let (shells, near) = self.constraints(i);
+        let unexplained = (shells.len() + usize::from(near.is_some())) as f64;
+        if unexplained == 0.0 {
+            return None;
+        }
+        let on = |t: &CameraTracker, p: Point| {
+            t.blobs(g)
+                .iter()
+                .find(|b| b.is_marker_like() && b.contains(p, 2))
+                .copied()
+        };
+        let mut best: Option<(f64, Exchange)> = None;
+        for j in 0..self.n {
+            let wj = self.work[j];
+            if j == i || self.group[j] != self.group[i] || !(wj.live[0] && wj.live[1]) {
+                continue;
+            }
+            let (Some(pl), Some(pr)) = (left.views()[j].position, right.views()[j].position) else {
+                continue;
+            };
+            let (Some(bl), Some(br)) = (on(left, pl), on(right, pr)) else {
+                continue;
+            };
+            let Some(here) = self.pair(cal, &bl, &br) else {
+                continue;
+            };
+            let Some(ci) = self.fit(i, &here) else {
+                continue;
+            };
+            let stay = self.fit(j, &here).unwrap_or(100.0) + unexplained;
+            for al in left.blobs(g) {
+                if !al.is_marker_like()
+                    || *al == bl
+                    || self.claimant(j, Side::Left, left, al).is_some()
+                {
+                    continue;
+                }
+                for ar in right.blobs(g) {
+                    if !ar.is_marker_like()
+                        || *ar == br
+                        || self.claimant(j, Side::Right, right, ar).is_some()
+                    {
+                        continue;
+                    }
+                    let Some(there) = self.pair(cal, al, ar) else {
+                        continue;
+                    };
+                    let Some(cj) = self.fit(j, &there) else {
+                        continue;
+                    };
+                    let total = ci + cj;
+                    if total < stay && best.as_ref().is_none_or(|(c, _)| total < *c) {
+                        best = Some((
+                            total,
+                            Exchange {
+                                blobs: [bl, br],
+                                pairing: here,
+                                sibling: j,
+                                sibling_blobs: [*al, *ar],
+                                sibling_pairing: there,
+                            },
+                        ));
+                    }
+                }
+            }
+        }
+        best.map(|(_, x)| x)
     }
 
     /// Whether region `b` of group `g` in `side` holds another live marker's view.
