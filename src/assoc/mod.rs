@@ -199,6 +199,9 @@ const MERGED_SHARE: f64 = 0.8;
 /// this many pixels, to a point this near (metres, plus its depth σ) both markers' last.
 const ONE_BALL_PX: f64 = 1.5;
 const ONE_BALL_M: f64 = 0.1;
+/// A marker triangulated this many frames ago or less has a 3D memory to rule a point out
+/// by (see [`Assoc::check_one_ball`]).
+const FRESH_3D_FRAMES: u64 = 3;
 
 /// Two same-colour markers this near (metres) have their depth order noted.
 const NEAR_M: f64 = 0.3;
@@ -227,6 +230,8 @@ struct Memory {
     undecided: u8,
     /// Frames in a row a view was reported with nothing to check it against.
     alone: [u16; 2],
+    /// Frame of the last triangulated point (`world` may be from one view's ray since).
+    at_3d: u64,
 }
 
 /// A camera of the rig: 0 = left, 1 = right.
@@ -547,14 +552,18 @@ impl Assoc {
                 }
                 // One marker's segments and motion take the point, the other's rule it
                 // out: the ball is the first one's, seen in both cameras, and the second
-                // one's filter followed it in one (as the hands parted).
+                // one's filter followed it in one (as the hands parted). Not against a
+                // known depth order (the ball both cameras see is the front one's), and
+                // "ruled out" only counts from a marker triangulated a moment ago: after
+                // frames on one ray its remembered depth is only what the constraints made
+                // it.
                 match (self.fits(i, &e), self.fits(j, &e)) {
-                    (Some(true), Some(false)) => {
+                    (Some(true), Some(false)) if !self.in_front(j, i) && self.fresh_3d(j) => {
                         right.swap_markers(i, j);
                         self.give_ball(i, j, e);
                         continue;
                     }
-                    (Some(false), Some(true)) => {
+                    (Some(false), Some(true)) if !self.in_front(i, j) && self.fresh_3d(i) => {
                         left.swap_markers(i, j);
                         self.give_ball(j, i, e);
                         continue;
@@ -588,6 +597,12 @@ impl Assoc {
             return None;
         }
         Some(recover::constraint_cost(e, &shells, near, 1.0).is_some())
+    }
+
+    /// Whether marker `i` was triangulated within [`FRESH_3D_FRAMES`].
+    fn fresh_3d(&self, i: usize) -> bool {
+        let m = &self.memory[i];
+        m.world.is_some() && self.frame.saturating_sub(m.at_3d) <= FRESH_3D_FRAMES
     }
 
     /// After a swap in one camera (see [`Assoc::check_one_ball`]): marker `k` is seen in
@@ -1130,6 +1145,7 @@ impl Assoc {
         };
         m.world = Some(x);
         m.at = frame;
+        m.at_3d = frame;
     }
 
     /// A marker seen in one view: its best point on that ray keeps the prediction going.

@@ -1,11 +1,11 @@
 //! Recovery by geometry: lost views found again where the other view, the body and the
 //! marker's own motion say they must be.
 
-use glam::DVec3;
+use glam::{DVec2, DVec3};
 
 use super::start::Pairing;
 use super::{camera, in_depth_range, ray, Assoc, Side, DEPTH_RANGE};
-use crate::body::{Near, PointEstimate, Shell, STEREO_SIGMAS};
+use crate::body::{Near, PointEstimate, Shell, SEGMENTS, STEREO_SIGMAS};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
 use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN};
@@ -30,6 +30,10 @@ const REACH_PER_FRAME_M: f64 = 0.1;
 /// Passes over the lost markers per frame: a marker found in one pass gives its
 /// neighbours a segment to be checked against in the next.
 const PASSES: usize = 3;
+
+/// [`Assoc::recover_single`] is tried only this many frames after the marker was last
+/// placed (it has just been lost: its prediction is fresh).
+const SINGLE_AGE_FRAMES: u64 = 3;
 
 /// A pixel rectangle `[x0, y0, x1, y1]` (inclusive), or `None` for the whole frame.
 type Window = Option<[i32; 4]>;
@@ -247,14 +251,15 @@ impl Assoc {
                         }
                     }
                     self.take(i, lb, rb, &pairing, left, right, lf, rf, cal);
-                } else if !(live[0] || live[1]) && scanned[0] && scanned[1] {
-                    let Some(x) = self.exchange(i, left, right, cal) else {
-                        continue;
-                    };
+                } else if let Some(x) = (!(live[0] || live[1]) && scanned[0] && scanned[1])
+                    .then(|| self.exchange(i, left, right, cal))
+                    .flatten()
+                {
                     // The sibling first: its respawn frees the ball `i` takes.
                     let [al, ar] = x.sibling_blobs;
+                    let j = x.sibling;
                     self.take(
-                        x.sibling,
+                        j,
                         Some(al),
                         Some(ar),
                         &x.sibling_pairing,
@@ -266,6 +271,23 @@ impl Assoc {
                     );
                     let [bl, br] = x.blobs;
                     self.take(i, Some(bl), Some(br), &x.pairing, left, right, lf, rf, cal);
+                } else if !(live[0] || live[1]) && (scanned[0] || scanned[1]) {
+                    let Some((side, b)) = self.recover_single(i, scanned, left, right, cal) else {
+                        continue;
+                    };
+                    let frame = match side {
+                        Side::Left => lf,
+                        Side::Right => rf,
+                    };
+                    let Some(f) = frame else { continue };
+                    Self::tracker(side, left, right).respawn(i, &b, f, true);
+                    let w = &mut self.work[i];
+                    w.live = [left.is_tracked(i), right.is_tracked(i)];
+                    w.respawned = true;
+                    w.reason = None;
+                    // No 3D point for the neighbours' checks: the depth on one ray is
+                    // what the constraints make it.
+                    w.one_view_ok[side.index()] = true;
                 } else {
                     continue;
                 }
@@ -381,8 +403,17 @@ impl Assoc {
                     let Some(cj) = self.fit(j, &there) else {
                         continue;
                     };
+                    // `j`'s own motion must allow the move (a filter that stayed on its
+                    // ball has a fresh prediction that rules the other ball out).
+                    let moves = self
+                        .prediction(j)
+                        .is_none_or(|n| constraint_cost(&there.point, &[], Some(n), 1.0).is_some());
+                    // Against the straight assignment where `i` fits the free pair too.
+                    let straight = self
+                        .fit(i, &there)
+                        .map_or(stay, |c| stay.min(self.fit(j, &here).unwrap_or(100.0) + c));
                     let total = ci + cj;
-                    if total < stay && best.as_ref().is_none_or(|(c, _)| total < *c) {
+                    if moves && total < straight && best.as_ref().is_none_or(|(c, _)| total < *c) {
                         best = Some((
                             total,
                             Exchange {
@@ -398,6 +429,127 @@ impl Assoc {
             }
         }
         best.map(|(_, x)| x)
+    }
+
+    /// Marker `i` is lost in both views and no pair of regions fits it: it may be seen by
+    /// one camera only (the other's view of it is hidden). A free ball-shaped region in
+    /// one view whose ray passes where the segments to accepted neighbours and the
+    /// marker's own prediction put it (at least two such terms, all consistent, as a
+    /// view tracked alone is checked), with the marker's size at that depth, and not on a
+    /// known distractor, is taken as its view there. The cheapest over both views.
+    fn recover_single(
+        &self,
+        i: usize,
+        scanned: [bool; 2],
+        left: &CameraTracker,
+        right: &CameraTracker,
+        cal: &StereoCalibration,
+    ) -> Option<(Side, Blob)> {
+        let g = left.group_of(i)?;
+        let (shells, near) = self.constraints(i);
+        let terms = shells.len() + usize::from(near.is_some());
+        let age = self.frame.saturating_sub(self.memory[i].at);
+        if terms < 2 || shells.is_empty() || age > SINGLE_AGE_FRAMES {
+            return None;
+        }
+        // Unambiguous only: every same-colour sibling is placed in both views (one ray
+        // says nothing about which of two same-colour markers a region is).
+        if !self.siblings_placed(i) {
+            return None;
+        }
+        let radius_m = self.memory[i].radius_m.max(self.params.ball_radius_m);
+        let mut best: Option<(f64, Side, Blob, DVec3)> = None;
+        for side in [Side::Left, Side::Right] {
+            if !scanned[side.index()] {
+                continue;
+            }
+            let t = match side {
+                Side::Left => left,
+                Side::Right => right,
+            };
+            let cam = camera(cal, side);
+            for b in t.blobs(g) {
+                if !b.is_marker_like() || self.claimed(i, side, t, b) {
+                    continue;
+                }
+                let (origin, dir) = ray(cam, b.centre());
+                let Some((d, cost)) =
+                    crate::body::best_on_ray(origin, dir, DEPTH_RANGE, &shells, near)
+                else {
+                    continue;
+                };
+                if cost > terms as f64 {
+                    continue;
+                }
+                let x = origin + dir * d;
+                let z = cam.to_camera(x).z;
+                let k = super::start::blob_radius_px(b) * z / cam.fx / radius_m;
+                if !(1.0 / RADIUS_FACTOR..=RADIUS_FACTOR).contains(&k) {
+                    continue;
+                }
+                let g = self.group[i];
+                if self.distractors.iter().any(|&(dg, y)| {
+                    dg == g
+                        && cam.project(y).is_some_and(|q| {
+                            q.distance(DVec2::new(b.cx.to_num(), b.cy.to_num()))
+                                < (cam.fx * radius_m / cam.to_camera(y).z.max(0.1)).max(2.0)
+                        })
+                }) {
+                    continue;
+                }
+                if best.as_ref().is_none_or(|(c, ..)| cost < *c) {
+                    best = Some((cost, side, *b, x));
+                }
+            }
+        }
+        best.map(|(_, side, b, _)| (side, b))
+    }
+
+    /// Whether every same-colour sibling of marker `i` is placed in both views.
+    fn siblings_placed(&self, i: usize) -> bool {
+        (0..self.n).all(|j| {
+            let w = self.work[j];
+            j == i || self.group[j] != self.group[i] || (w.live[0] && w.live[1])
+        })
+    }
+
+    /// An accepted marker two segments from arm marker `i` through one that is not
+    /// accepted, and how far `i` may be from it (both lengths and tolerances).
+    fn chain_reach(&self, i: usize) -> Option<(DVec3, f64)> {
+        let body = self.body?;
+        let r = self.role[i]?;
+        let other = |s: usize, a: usize| {
+            let seg = SEGMENTS[s];
+            if seg.a == a {
+                Some(seg.b)
+            } else if seg.b == a {
+                Some(seg.a)
+            } else {
+                None
+            }
+        };
+        let accepted = |role: usize| {
+            self.arm[role].and_then(|j| self.work[j].est.filter(|_| self.work[j].accepted))
+        };
+        for s1 in 0..SEGMENTS.len() {
+            let Some(mid) = other(s1, r) else { continue };
+            if accepted(mid).is_some() {
+                continue;
+            }
+            for s2 in 0..SEGMENTS.len() {
+                let Some(far) = other(s2, mid).filter(|&f| f != r && s2 != s1) else {
+                    continue;
+                };
+                if let Some(e) = accepted(far) {
+                    let reach = body.lengths[s1]
+                        + body.lengths[s2]
+                        + body.tolerance(s1)
+                        + body.tolerance(s2);
+                    return Some((e.x, reach));
+                }
+            }
+        }
+        None
     }
 
     /// Whether region `b` of group `g` in `side` holds another live marker's view.
@@ -603,8 +755,13 @@ impl Assoc {
             return None;
         }
         let (shells, near) = self.constraints(i);
+        // With no neighbour placed in 3D and no fresh prediction, an arm marker is tried
+        // only within reach of a marker two segments away (a hand from its shoulder while
+        // the elbow is seen by one camera only: else each waits for the other), and only
+        // when its same-colour siblings are placed (no pair may be theirs).
+        let mut chain = None;
         if shells.is_empty() && near.is_none() && self.role[i].is_some() && self.body.is_some() {
-            return None;
+            chain = Some(self.chain_reach(i).filter(|_| self.siblings_placed(i))?);
         }
         let mut best: Option<(f64, Blob, Blob, Pairing)> = None;
         for lb in left.blobs(g) {
@@ -623,6 +780,12 @@ impl Assoc {
                 let Some(cost) = self.fit(i, &p) else {
                     continue;
                 };
+                let reach = |(c, r): (DVec3, f64)| {
+                    p.world.distance(c) <= r + STEREO_SIGMAS * p.point.sigma_depth
+                };
+                if !chain.is_none_or(reach) {
+                    continue;
+                }
                 if best.as_ref().is_none_or(|(c, ..)| cost < *c) {
                     best = Some((cost, *lb, *rb, p));
                 }
