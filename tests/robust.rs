@@ -235,7 +235,8 @@ fn crossing_320() {
 
 /// The long preset at 320x240, the tracker only (the peer's run of it is `dance_320_peer`
 /// and `dance_640`): about 4 s of the default suite natively, a minute or more under qemu.
-/// Measured: lost 1.45 %, 0 swaps, longest wrong run 1 frame, 3D median 8.3 mm.
+/// Measured: lost 0.94 % (1.45 % before a marker seen by one camera, and a hand whose
+/// elbow is, could be recovered), 0 swaps, longest wrong run 1 frame, 3D median 8.4 mm.
 #[test]
 fn dance_320() {
     let (ours, _) = measure_with(&small("dance"), false);
@@ -243,7 +244,7 @@ fn dance_320() {
         &ours,
         320,
         &Targets {
-            lost_percent: 2.0,
+            lost_percent: 1.5,
             median_mm: 10.0,
             ..TARGETS
         },
@@ -253,7 +254,7 @@ fn dance_320() {
 /// Another seed of the long preset at 320x240 (other noise, blur and drift draws): where
 /// the hands cross in front of the chest the one behind kept the front ball, and the
 /// front one, lost, had to wait for it (before the depth order of the meeting was kept:
-/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 1.49 %, 0 swaps, longest
+/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 0.86 %, 0 swaps, longest
 /// wrong run 1 frame.
 #[test]
 #[ignore]
@@ -263,7 +264,7 @@ fn dance_320_seed_2() {
         &ours,
         320,
         &Targets {
-            lost_percent: 2.0,
+            lost_percent: 1.5,
             median_mm: 10.0,
             ..TARGETS
         },
@@ -284,23 +285,17 @@ fn room_640() {
     assert_targets(&ours, 640, &TARGETS);
 }
 
-/// Measured: lost 1.17 %, 1 swap, longest wrong run 2 frames: not yet the targets.
+/// Measured: lost 0.73 %, 0 swaps, longest wrong run 1 frame (before same-colour markers
+/// that parted were re-assigned jointly: 1.17 %, 1 swap, a 2-frame run).
 #[test]
 #[ignore]
 fn crossing_640() {
     let (ours, _) = measure(&scene::preset("crossing").unwrap());
-    assert_targets(
-        &ours,
-        640,
-        &Targets {
-            lost_percent: 1.5,
-            swaps: 1,
-            ..TARGETS
-        },
-    );
+    assert_targets(&ours, 640, &TARGETS);
 }
 
-/// Measured: lost 0.70 %, 0 swaps, 3D median 3.1 mm, angle median 0.87 deg.
+/// Measured: lost 0.77 %, 0 swaps, longest wrong run 1 frame, 3D median 3.1 mm, angle
+/// median 0.88 deg.
 #[test]
 #[ignore]
 fn dance_640() {

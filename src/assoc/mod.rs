@@ -26,7 +26,12 @@
 //! 3. **recovers** lost views by geometry: along the epipolar line of the other view when
 //!    it is tracked, else at stereo pairs of regions near the body's prediction, always
 //!    within the segment lengths of tracked neighbours, in a window around the prediction
-//!    when there is one.
+//!    when there is one. Same-colour markers are assigned jointly: a lost one may take the
+//!    ball a sibling is on when a free ball fits the sibling (two hands that parted, the
+//!    front one's filter having followed the other's ball). A marker one camera cannot see
+//!    is recovered in the other alone when its ray fits the body and a fresh prediction
+//!    and no same-colour sibling is unplaced; a hand whose elbow is seen by one camera
+//!    only is tried within reach of its shoulder.
 //!
 //! Its verdict per marker ([`Verdict`]: tracked, one view, lost, rejected and why) is
 //! what the pipeline reports: a view is output only when it passed. Unknown is honest; a
@@ -519,12 +524,15 @@ impl Assoc {
     }
 
     /// Two same-colour markers, each seen in a different camera only, whose two views
-    /// triangulate to one point where both were last frame: one ball, seen by one
-    /// marker's filter in one camera and the other's in the other (two hands one behind
-    /// the other in both views; each camera's same-colour restriction gave the ball to a
-    /// different filter). The ball is the nearer marker's, by last frame's points; the
-    /// farther one is hidden, and its view goes (the nearer one's other view is then
-    /// found on the epipolar line).
+    /// triangulate to one point: one ball, seen by one marker's filter in one camera and
+    /// the other's in the other (two hands one behind the other in both views; each
+    /// camera's same-colour restriction gave the ball to a different filter). When one
+    /// marker's segments and prediction take the point and the other's (from a fresh
+    /// triangulation) rule it out, and no depth order says otherwise, the ball is the
+    /// first one's in both cameras (the filters are swapped in the camera at fault). Else,
+    /// when the point is where both were last frame, the ball is the nearer marker's, by
+    /// last frame's points; the farther one is hidden, and its view goes (the nearer
+    /// one's other view is then found on the epipolar line).
     fn check_one_ball(
         &mut self,
         left: &mut CameraTracker,

@@ -341,7 +341,10 @@ impl Assoc {
     /// reach and motion, beats `j` where it is and `i` unexplained: the exchange is taken
     /// when `i`'s cost there plus `j`'s at the free pair is below `j`'s where it is plus
     /// `i`'s number of constraint terms (what `i` at the edge of every tolerance would
-    /// cost). Needs something to check `i` against.
+    /// cost), and below the straight assignment (`j` where it is, `i` at the free pair)
+    /// when `i` fits there too; `j`'s own prediction must allow its move (a filter that
+    /// stayed on its ball has a fresh one that rules the other ball out). Needs something
+    /// to check `i` against.
     fn exchange(
         &self,
         i: usize,
