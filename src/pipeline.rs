@@ -17,7 +17,7 @@ use crate::pose::bones::BoneRotations;
 use crate::pose::smooth::OneEuro;
 use crate::pose::{JointAngles, ARM_MARKERS};
 use crate::stereo::StereoCalibration;
-use crate::track::{CameraTracker, MarkerState, MarkerView, NoSuchMarker};
+use crate::track::{CameraTracker, MarkerState, MarkerView, NoSuchMarker, MAX_MARKERS};
 
 /// Which camera's view of a colour a change is for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -211,6 +211,7 @@ impl Pipeline {
             right,
             &self.calibration,
         );
+        self.follow_colors();
         self.triangulate(meta)
     }
 
@@ -220,7 +221,8 @@ impl Pipeline {
         self.right.track_phase(right);
     }
 
-    /// The association stage: the start, validation and recovery ([`Assoc::step`]).
+    /// The association stage: the start, validation and recovery ([`Assoc::step`]), then
+    /// colour following on its verdicts.
     pub fn associate<T: AsRef<[u8]>>(&mut self, left: &YuyvFrame<T>, right: &YuyvFrame<T>) {
         self.assoc.step(
             &mut self.left,
@@ -229,6 +231,19 @@ impl Pipeline {
             Some(right),
             &self.calibration,
         );
+        self.follow_colors();
+    }
+
+    /// Colour following ([`crate::track::follow`]) learns from the views the association
+    /// reported `tracked` this frame (both views one point that fits the body), and from
+    /// no others: a filter on a distractor never teaches itself the distractor's colour.
+    fn follow_colors(&mut self) {
+        let mut confirmed = [false; MAX_MARKERS];
+        for (c, v) in confirmed.iter_mut().zip(self.assoc.verdicts()) {
+            *c = v.status == Status::Tracked && v.left && v.right;
+        }
+        self.left.follow_colors(&confirmed);
+        self.right.follow_colors(&confirmed);
     }
 
     /// The outputs from the association's verdicts: views, points, joint angles.

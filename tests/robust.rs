@@ -314,3 +314,23 @@ fn dance_640() {
         },
     );
 }
+
+/// Colour following (`track::follow`) on the `lamp` preset at 320x240: the right camera's
+/// white balance cools by 32 % over 4 s, taking the shoulders' crimson past the fixed
+/// colour's region. Measured: lost 8.92 % with the fixed colours (both shoulders lost in
+/// the right view for the last ~25 frames, never back), 0.00 % following (bound 1 σ).
+#[test]
+fn lamp_320_colour_following() {
+    let spec = small("lamp");
+    let rec = record("robust-lamp", &spec);
+    let run = |sigmas: f64| {
+        let (reports, angles) = tracker(&rec.track(|p| p.color_follow_sigmas = sigmas));
+        let s = score(&rec, &reports, &angles);
+        println!("\n=== lamp at 320x240, colour following {sigmas} sigma ===\n{s}");
+        s
+    };
+    let fixed = run(0.0);
+    assert!(fixed.all.lost_percent() > 5.0, "{}", fixed.summary());
+    let following = run(1.0);
+    assert_targets(&following, 320, &TARGETS);
+}

@@ -205,6 +205,13 @@ impl ColorModel {
         self.reference
     }
 
+    /// Moves the likelihood's peak to `reference` (the tracker's colour following does
+    /// this as a marker's colour drifts); the weights, σ and table stay. Cheap: no table
+    /// is rebuilt.
+    pub fn set_reference(&mut self, reference: Features) {
+        self.reference = reference;
+    }
+
     pub fn sigma(&self) -> u32 {
         self.sigma
     }
@@ -212,7 +219,13 @@ impl ColorModel {
     /// `d²` of a pixel's features to the set colour (see module docs).
     #[inline]
     pub fn distance2(&self, f: &Features) -> u32 {
-        let r = &self.reference;
+        self.distance2_between(&self.reference, f)
+    }
+
+    /// `d²` between two colours with this model's weights (`distance2` is this from the
+    /// reference).
+    #[inline]
+    pub fn distance2_between(&self, r: &Features, f: &Features) -> u32 {
         let w = &self.weights;
         let sq = |a: u8, b: u8| {
             let d = a as i32 - b as i32;
@@ -257,47 +270,74 @@ pub const REGION_BITS: u32 = 5;
 
 /// Which colour groups a pixel's colour is near, looked up by its quantised `(Y, Cb, Cr)`.
 ///
-/// Bit `g` of entry `[Y >> 3][Cb >> 3][Cr >> 3]` says that the centre of that 8x8x8 bin is
-/// within group `g`'s region threshold (`d² < d2_max`). A 640x480 scan then costs one
-/// table load per sample instead of the HSV conversion and a `d²` per group; the precise
-/// likelihood is computed only where a bit is set. 2^15 entries of u16 (64 KiB, fits a
-/// Pi's L2), built once (~11 M instructions). With 6 bits per channel (512 KiB, 8x the
-/// build) the tracking tests measured the same accuracy.
+/// Bit `g` of [`RegionTable::lookup`]'s entry `[Y >> 3][Cb >> 3][Cr >> 3]` says that the
+/// centre of that 8x8x8 bin is within group `g`'s region threshold (`d² < d2_max`). A
+/// 640x480 scan then costs one table load per sample instead of the HSV conversion and a
+/// `d²` per group; the precise likelihood is computed only where a bit is set. A second
+/// plane, [`RegionTable::lookup_reach`], has the same bits for a wider threshold: where a
+/// tracked marker whose reference colour follows its drift (`track::follow`) may still
+/// find its pixels. 2^15 entries of u32 (both planes, 128 KiB, fits a Pi's L2), built once
+/// (~11 M instructions). With 6 bits per channel (8x the size and the build) the tracking
+/// tests measured the same accuracy.
 pub struct RegionTable {
-    bits: Vec<u16>,
+    /// Low 16 bits: the region plane; high 16: the reach plane.
+    bits: Vec<u32>,
 }
 
 impl RegionTable {
     /// Most groups one table holds.
     pub const MAX_GROUPS: usize = 16;
 
-    /// A table for `groups` (model and `d²` threshold each; at most 16).
+    /// A table for `groups` (model and `d²` threshold each; at most 16); its reach plane
+    /// is its region plane.
     pub fn new(groups: &[(&ColorModel, u32)]) -> RegionTable {
+        let both: Vec<(&ColorModel, u32, u32)> = groups.iter().map(|&(m, d)| (m, d, d)).collect();
+        RegionTable::with_reach(&both)
+    }
+
+    /// A table for `groups`: model (its reference is the region's centre), the region's
+    /// `d²` threshold and the reach plane's (at least the region's) each; at most 16.
+    pub fn with_reach(groups: &[(&ColorModel, u32, u32)]) -> RegionTable {
         let n = 1usize << (3 * REGION_BITS);
-        let mut bits = vec![0u16; n];
+        let mut bits = vec![0u32; n];
         let shift = 8 - REGION_BITS;
         let half = 1u32 << (shift - 1);
         let mask = (1usize << REGION_BITS) - 1;
         for (i, b) in bits.iter_mut().enumerate() {
             let q = |k: u32| ((((i >> (k * REGION_BITS)) & mask) as u32) << shift | half) as u8;
             let f = features([q(2), q(1), q(0)]);
-            for (g, (model, d2_max)) in groups.iter().take(Self::MAX_GROUPS).enumerate() {
-                if model.distance2(&f) < *d2_max {
+            for (g, (model, d2_max, d2_reach)) in groups.iter().take(Self::MAX_GROUPS).enumerate() {
+                let d2 = model.distance2(&f);
+                if d2 < *d2_max {
                     *b |= 1 << g;
+                }
+                if d2 < (*d2_reach).max(*d2_max) {
+                    *b |= 1 << (16 + g);
                 }
             }
         }
         RegionTable { bits }
     }
 
-    /// The group bits of a `(Y, Cb, Cr)` pixel.
     #[inline]
-    pub fn lookup(&self, y: u8, cb: u8, cr: u8) -> u16 {
+    fn entry(&self, y: u8, cb: u8, cr: u8) -> u32 {
         let shift = 8 - REGION_BITS;
         let i = ((y as usize >> shift) << (2 * REGION_BITS))
             | ((cb as usize >> shift) << REGION_BITS)
             | (cr as usize >> shift);
         self.bits.get(i).copied().unwrap_or(0)
+    }
+
+    /// The group bits of a `(Y, Cb, Cr)` pixel.
+    #[inline]
+    pub fn lookup(&self, y: u8, cb: u8, cr: u8) -> u16 {
+        self.entry(y, cb, cr) as u16
+    }
+
+    /// The group bits of a `(Y, Cb, Cr)` pixel in the reach plane.
+    #[inline]
+    pub fn lookup_reach(&self, y: u8, cb: u8, cr: u8) -> u16 {
+        (self.entry(y, cb, cr) >> 16) as u16
     }
 }
 
@@ -428,7 +468,30 @@ pub(crate) mod tests {
         ] {
             let [y, cb, cr] = rgb_to_ycbcr(rgb);
             assert_eq!(t.lookup(y, cb, cr), want, "{rgb:?}");
+            assert_eq!(t.lookup_reach(y, cb, cr), want, "{rgb:?}");
         }
+    }
+
+    #[test]
+    fn the_reach_plane_holds_the_region_and_more() {
+        let red = ColorModel::new([208, 48, 106], W, 24);
+        let t = RegionTable::with_reach(&[(
+            &red,
+            red.d2_within_sigmas(2.5),
+            red.d2_within_sigmas(3.5),
+        )]);
+        let (mut region, mut reach) = (0, 0);
+        for y in (0..=255u8).step_by(8) {
+            for cb in (0..=255u8).step_by(8) {
+                for cr in (0..=255u8).step_by(8) {
+                    let (a, b) = (t.lookup(y, cb, cr), t.lookup_reach(y, cb, cr));
+                    assert!(a & !b == 0, "in the region, not in reach: {y} {cb} {cr}");
+                    region += a as u32;
+                    reach += b as u32;
+                }
+            }
+        }
+        assert!(reach > region * 3 / 2 && region > 0, "{region} {reach}");
     }
 
     #[test]

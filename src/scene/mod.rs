@@ -47,6 +47,7 @@
 //! | `room`      | 200    | 4.0   | 3    | side  | furnished, distractors | webcams | sway 3 cm, yaw 15 deg | [`Motion::Room`]: hands low (40..55: the right hand right in front of the blue ball in both views, 0.35-0.45 m from it; the left by the blue cushion, its elbow by the yellow-green ball), the right hand waves over the pink poster (70..100), reach forward (118), left arm across the body (138), both up (168), T (188); peak ~22 px/frame |
 //! | `crossing`  | 280    | 3.0   | 1    | side  | furnished, distractors | ideal | still | [`Motion::Crossing`]: the hands cross in front of the chest, the left 8 cm nearer the cameras: twice slowly, resting where the left hides the right in both views (~11 frames each, 54..60 and 88..94), twice faster (~4 frames hidden), then twice over the head (the right hand < 50 % visible for ~11 frames each, 187..197 and 218..228); T from 262; peak ~22 px/frame |
 //! | `dance`     | 640    | 6.0   | 3    | side  | furnished, distractors, pole | webcams | sway 3 cm, yaw 18 deg | [`Motion::Dance`]: right hand waves, left low by the cushion (20..71); both arms straight up (94..102); the left forearm swings at 16 deg/frame (~18 px/frame) reversing every 5 frames (116..176); both forearms point at the cameras, hands partly hiding the elbows (194..214); hands cross at the chest, the right hidden behind the left in both views (~14 frames each at 244..258 and 274..288) and over the head (less than half visible in the right view at 331..341 and 362..373); the right hand behind the back, hidden in both views for ~35 frames (415..449); the left elbow behind the pole for the right camera only (482..506); left arm across, the right hand in front of the blue ball (513..538); reach, one up one down, T from 616; peak ~25 px/frame |
+//! | `lamp`      | 140    | 2.0   | 3    | front | empty | cooling | still | `arms`, while the right camera's white balance cools by 32 % (red x0.68, blue x1.32) over the first 4 s ([`WarmUp`]): the shoulders' crimson ends ~2.7 σ from its set colour, past the fixed colour's region (colour following's test) |
 //!
 //! Light: front = [`Lighting::Front`], side = [`Lighting::Side`]. Room: furnished =
 //! [`RoomObjects`] furniture, distractors = its marker-coloured objects (crimson rug, pink
@@ -94,6 +95,7 @@ pub const PRESETS: &[&str] = &[
     "room",
     "crossing",
     "dance",
+    "lamp",
 ];
 
 /// Shoulder markers: crimson, hue about 338 degrees (near the 0/360 wrap on purpose).
@@ -210,6 +212,34 @@ pub struct Response {
     pub vignetting: f64,
     /// Per-channel (R, G, B) gains of the left and the right camera.
     pub gains: [[f64; 3]; 2],
+    /// A one-way change of one camera's white balance over the run (none: `None`).
+    pub warm_up: Option<WarmUp>,
+}
+
+/// A slow one-way white-balance change in one camera: its red gain rises and its blue
+/// gain falls by `amount` (0.15: to 1.15 and 0.85) over the first `seconds` of the run,
+/// eased in and out (smoothstep), then stay: a lamp warming up, or a webcam's automatic
+/// white balance settling after the start. The colours configured from frame 0 are then
+/// wrong for that camera by the end, by more than the tracker's fixed colour tolerates
+/// for the strong settings (see the `lamp` preset).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WarmUp {
+    /// 0 = left, 1 = right.
+    pub camera: usize,
+    pub amount: f64,
+    pub seconds: f64,
+}
+
+impl WarmUp {
+    /// The (red, blue) gain factors at `seconds` after the first frame, for camera `c`.
+    fn factors(&self, c: usize, seconds: f64) -> (f64, f64) {
+        if c != self.camera {
+            return (1.0, 1.0);
+        }
+        let x = (seconds / self.seconds.max(1e-9)).clamp(0.0, 1.0);
+        let s = x * x * (3.0 - 2.0 * x);
+        (1.0 + self.amount * s, 1.0 - self.amount * s)
+    }
 }
 
 impl Response {
@@ -219,6 +249,7 @@ impl Response {
         white_balance_drift: 0.0,
         vignetting: 0.0,
         gains: [[1.0; 3]; 2],
+        warm_up: None,
     };
     /// Two cheap webcams: +-10 % brightness and +-5 % white-balance drift, 35 % vignetting,
     /// the left camera a little warmer and the right a little cooler (gains of 3-4 %).
@@ -227,6 +258,7 @@ impl Response {
         white_balance_drift: 0.05,
         vignetting: 0.35,
         gains: [[1.03, 1.0, 0.96], [0.97, 1.01, 1.04]],
+        warm_up: None,
     };
 
     fn is_ideal(&self) -> bool {
@@ -243,10 +275,11 @@ impl Response {
             0.5 * s(7.3, 1.0) + 0.3 * s(4.1, 2.0) + 0.2 * s(2.3, 3.0)
         };
         let b = 1.0 + self.brightness_drift * drift(3 * c);
+        let (warm_r, warm_b) = self.warm_up.map_or((1.0, 1.0), |w| w.factors(c, seconds));
         let wb = [
-            1.0 + self.white_balance_drift * drift(3 * c + 1),
+            (1.0 + self.white_balance_drift * drift(3 * c + 1)) * warm_r,
             1.0,
-            1.0 + self.white_balance_drift * drift(3 * c + 2),
+            (1.0 + self.white_balance_drift * drift(3 * c + 2)) * warm_b,
         ];
         std::array::from_fn(|ch| (self.gains[c][ch] * b * wb[ch]) as f32)
     }
@@ -346,6 +379,14 @@ pub fn preset(name: &str) -> Option<SceneSpec> {
                 pole: true,
             })
             .with_torso_motion(0.03, 18.0),
+        "lamp" => base(Motion::Arms, 140, 2.0, 3).with_response(Response {
+            warm_up: Some(WarmUp {
+                camera: 1,
+                amount: -0.32,
+                seconds: 4.0,
+            }),
+            ..Response::IDEAL
+        }),
         _ => return None,
     })
 }

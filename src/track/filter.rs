@@ -5,6 +5,7 @@ use heapless::Vec as HVec;
 use rand::RngCore;
 use rand_pcg::Pcg32;
 
+use super::follow::Sample;
 use super::noise::noise4;
 use super::{CameraTracker, MarkerState, MarkerTrack, MarkerView, Point, MAX_MARKERS, Q8};
 use crate::color::RegionTable;
@@ -30,6 +31,7 @@ impl CameraTracker {
         } = self;
         let m = &mut markers[i];
         let bit = 1u16 << m.group;
+        m.follow.sample = Sample::default();
         let Some(own) = prev[i] else {
             m.state = MarkerState::Lost;
             views[i] = MarkerView {
@@ -68,11 +70,12 @@ impl CameraTracker {
             py_sum += pt.y as i64;
             // Pixels outside the group's colour region (the quantised table says so; beyond
             // ~region_sigmas σ, where eq. (1) is under 4 % of its peak) weigh 0 without the
-            // HSV conversion.
+            // HSV conversion. The table's reach plane is that region widened by as far as
+            // the reference may follow a drift ([`super::follow`]).
             let at = Point::from_bits(pt.x, pt.y);
             let (ux, uy) = at.pixel();
             let mut lk = match frame.ycbcr(ux, uy) {
-                Some(px) if table.lookup(px[0], px[1], px[2]) & bit != 0 => {
+                Some(px) if table.lookup_reach(px[0], px[1], px[2]) & bit != 0 => {
                     m.model.likelihood(px) as u32
                 }
                 _ => 0,
@@ -174,6 +177,13 @@ fn div_round(a: i64, b: i64) -> i64 {
     }
 }
 
+/// Colour following samples a ball only while at most this share (0..=255) of the ring
+/// around it has its colour.
+const FOLLOW_RING: u8 = 64;
+
+/// ...and from at least this many pixels of its disk.
+const FOLLOW_MIN_PX: u32 = 4;
+
 /// Largest radius of the refinement window, px.
 const MAX_WINDOW: i32 = 43;
 
@@ -271,7 +281,7 @@ fn refine<T: AsRef<[u8]>>(
                 continue;
             };
             // The quantised table rejects most background pixels for one load.
-            if table.lookup(px[0], px[1], px[2]) & bit == 0 {
+            if table.lookup_reach(px[0], px[1], px[2]) & bit == 0 {
                 continue;
             }
             let d2 = m.model.distance2(&crate::color::features(px));
@@ -385,17 +395,40 @@ fn refine<T: AsRef<[u8]>>(
             merged: true,
         };
     }
-    // The radius from the area around the centre, changing slowly.
+    // The radius from the area around the centre, changing slowly. The same pass takes
+    // colour following's sample: every pixel wholly inside the disk (its highlight and
+    // shaded side too, as a user picking the ball's colour would), counting those of the
+    // colour (or filled holes) among them.
     let reach = (m.radius_q8.max(256) as i64 * 13 / 10 + 256).min((rw as i64) << 8);
-    let mut area = 0u32;
+    let inner = (m.radius_q8 as i64 - 128).max(128);
+    let sampling = m.follow.enabled();
+    let (mut area, mut disk_px, mut disk_members) = (0u32, 0u32, 0u32);
     for y in y0..=y1 {
         let g = (y - oy) as usize * SIDE;
+        let row = frame.row(y as u32);
         for x in xa..=xb {
             let w = grid[g + (x - ox) as usize];
-            if w != OUTSIDE && w >= 128 && centre.dist2_px(x, y) <= reach * reach {
+            if w == OUTSIDE {
+                continue;
+            }
+            let d2 = centre.dist2_px(x, y);
+            if w >= 128 && d2 <= reach * reach {
                 area += 1;
             }
+            if sampling && d2 <= inner * inner {
+                if let Some(px) = chroma_sited(row, x) {
+                    m.follow.observe(px);
+                    disk_px += 1;
+                    disk_members += u32::from(w >= 128);
+                }
+            }
         }
+    }
+    // Colour following learns only from a ball clear of other regions of its colour and
+    // mostly in sight: three quarters of its disk of its colour, so that the sample's
+    // median is the ball's.
+    if ring > FOLLOW_RING || disk_px < FOLLOW_MIN_PX || disk_members * 4 < disk_px * 3 {
+        m.follow.sample = Sample::default();
     }
     let measured = radius_of_area(area).max(256);
     let old = m.radius_q8.max(256);

@@ -21,6 +21,7 @@
 //! on every CPU. Storage is allocated in [`CameraTracker::new`].
 
 mod filter;
+pub mod follow;
 mod noise;
 pub mod params;
 pub mod region;
@@ -33,6 +34,7 @@ use rand_pcg::Pcg32;
 
 use crate::color::{ColorModel, RegionTable};
 use crate::frame::YuyvFrame;
+use follow::Follow;
 use noise::noise_mult;
 use params::MarkerParams;
 use region::{Blobs, RegionScanner};
@@ -232,6 +234,8 @@ struct MarkerTrack {
     /// [`image_order`] of the marker's name.
     order: u8,
     model: ColorModel,
+    /// The reference colour's following of the ball's drift ([`follow`]).
+    follow: Follow,
     p: MarkerParams,
     /// Noise multipliers: `noise_q8 = (irwin_hall * mult) >> 8`.
     pos_mult: i32,
@@ -320,16 +324,22 @@ fn make_groups(tracks: &mut [MarkerTrack]) -> Vec<Group> {
     groups
 }
 
-/// The region table of `groups` (each group's region is its first member's).
+/// The region table of `groups` (each group's region is its first member's): around the
+/// set colours, the region plane `region_sigmas`·σ wide, the reach plane
+/// `color_follow_sigmas`·σ more, where a followed reference's region can be ([`follow`]).
 fn build_table(groups: &[Group], tracks: &[MarkerTrack]) -> RegionTable {
-    let regions: Vec<(&ColorModel, u32)> = groups
+    let models: Vec<(ColorModel, u32, u32)> = groups
         .iter()
         .map(|g| {
             let m = &tracks[g.members[0]];
-            (&m.model, m.region_d2)
+            let set = m.p.color_model(m.color);
+            let reach = set.d2_within_sigmas(m.p.region_sigmas + m.p.color_follow_sigmas);
+            (set, m.region_d2, reach)
         })
         .collect();
-    RegionTable::new(&regions)
+    let regions: Vec<(&ColorModel, u32, u32)> =
+        models.iter().map(|(m, a, b)| (m, *a, *b)).collect();
+    RegionTable::with_reach(&regions)
 }
 
 /// Sort key for same-colour markers left to right in the image.
@@ -387,6 +397,7 @@ impl CameraTracker {
                 group: 0,
                 color: m.color,
                 order: image_order(&m.name),
+                follow: Follow::new(&model, &p),
                 model,
                 p,
                 pos_mult: noise_mult(p.position_noise_px),
@@ -479,6 +490,7 @@ impl CameraTracker {
         })?;
         m.color = rgb;
         m.model = m.p.color_model(rgb);
+        m.follow = Follow::new(&m.model, &m.p);
         m.region_d2 = m.model.d2_within_sigmas(m.p.region_sigmas);
         self.groups = make_groups(&mut self.markers);
         self.min_area = self
@@ -507,6 +519,30 @@ impl CameraTracker {
     /// Marker `i`'s set colour (sRGB), as configured or last given to `set_color`.
     pub fn color(&self, i: usize) -> Option<[u8; 3]> {
         self.markers.get(i).map(|m| m.color)
+    }
+
+    /// Marker `i`'s reference colour now (sRGB): its set colour, or where colour following
+    /// ([`follow`]) has moved it while the marker was tracked.
+    pub fn followed_color(&self, i: usize) -> Option<[u8; 3]> {
+        self.markers.get(i).map(|m| {
+            let [y, cb, cr] = m.follow.ycbcr();
+            crate::color::ycbcr_to_rgb(y, cb, cr)
+        })
+    }
+
+    /// Colour following's verdicts for this frame ([`follow`]): `confirmed[i]` says that
+    /// marker `i`'s view this frame is known to be the marker (the pipeline passes the
+    /// association's `tracked`: both views one point that fits the body). A confirmed
+    /// view's colour sample moves its reference a step (once confirmed a few frames in a
+    /// row); an unconfirmed one holds it; a marker not tracked is back at its set colour.
+    /// Markers past the end of `confirmed` count as unconfirmed. Call once per frame,
+    /// after [`CameraTracker::step`] or the association; without the call the reference
+    /// stays the set colour. No allocation.
+    pub fn follow_colors(&mut self, confirmed: &[bool]) {
+        for (i, m) in self.markers.iter_mut().enumerate() {
+            let ok = m.state == MarkerState::Tracked && confirmed.get(i).copied().unwrap_or(false);
+            m.follow.confirm(ok, &mut m.model);
+        }
     }
 
     /// Marker `i`'s same-colour group (groups are numbered in order of first appearance).

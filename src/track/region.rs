@@ -139,17 +139,20 @@ impl RegionScanner {
         min_area: &[u32],
         out: &mut [Blobs],
     ) {
-        self.scan_window(frame, table, wanted, min_area, out, None);
+        self.scan_window(frame, table, (wanted, 0), min_area, out, None);
     }
 
     /// [`RegionScanner::scan`] within `window` (pixels `[x0, y0, x1, y1]`, inclusive,
     /// clipped to the frame), or the whole frame for `None`. A region cut by the window's
     /// edge is reported as the part inside. The cost is that of the window's cells.
+    /// `(wanted, reach)`: the groups to scan, and those of them to scan in the table's
+    /// reach plane ([`RegionTable::lookup_reach`]: their reference colours follow a drift)
+    /// instead of its region plane.
     pub fn scan_window<T: AsRef<[u8]>>(
         &mut self,
         frame: &YuyvFrame<T>,
         table: &RegionTable,
-        wanted: u16,
+        (wanted, reach): (u16, u16),
         min_area: &[u32],
         out: &mut [Blobs],
         window: Option<[i32; 4]>,
@@ -179,6 +182,7 @@ impl RegionScanner {
             }
         };
         let [gx0, gy0, gx1, gy1] = cells;
+        let (plain, reach) = (wanted & !reach, wanted & reach);
         for gy in gy0..gy1 {
             let row = frame.row((gy * step) as u32);
             let mask = &mut self.mask[gy * self.gw + gx0..gy * self.gw + gx1];
@@ -186,7 +190,11 @@ impl RegionScanner {
                 let x = gx * step;
                 let pair = (x & !1) * 2;
                 *m = match row.get(pair..pair + 4) {
-                    Some(p) => table.lookup(p[(x & 1) * 2], p[1], p[3]) & wanted,
+                    Some(p) if reach == 0 => table.lookup(p[(x & 1) * 2], p[1], p[3]) & wanted,
+                    Some(p) => {
+                        let (y, cb, cr) = (p[(x & 1) * 2], p[1], p[3]);
+                        table.lookup(y, cb, cr) & plain | table.lookup_reach(y, cb, cr) & reach
+                    }
                     None => 0,
                 };
             }

@@ -66,8 +66,25 @@ impl CameraTracker {
             .take(self.groups.len())
             .enumerate()
             .fold(0u16, |b, (g, &w)| if w { b | 1 << g } else { b });
-        self.scanner
-            .scan(frame, &self.table, bits, &self.min_area, &mut self.blobs);
+        let reach = self.reach_groups();
+        self.scanner.scan_window(
+            frame,
+            &self.table,
+            (bits, reach),
+            &self.min_area,
+            &mut self.blobs,
+            None,
+        );
+    }
+
+    /// The groups with a member whose reference colour is away from its set colour
+    /// ([`super::follow`]): their scans use the region table's reach plane, so a marker
+    /// lost while its colour had drifted is found in that colour.
+    fn reach_groups(&self) -> u16 {
+        self.markers
+            .iter()
+            .filter(|m| !m.follow.at_set())
+            .fold(0u16, |b, m| b | 1 << m.group)
     }
 
     /// T-pose initialisation of group `g`: its `k` members take the `k` largest
@@ -174,10 +191,11 @@ impl CameraTracker {
         } else {
             (1u16 << self.groups.len()) - 1
         };
+        let reach = self.reach_groups();
         self.scanner.scan_window(
             frame,
             &self.table,
-            wanted & mask,
+            (wanted & mask, reach),
             &self.min_area,
             &mut self.blobs,
             window,
@@ -263,6 +281,9 @@ impl CameraTracker {
         std::mem::swap(&mut x.state, &mut y.state);
         std::mem::swap(&mut x.radius_q8, &mut y.radius_q8);
         std::mem::swap(&mut x.last_known, &mut y.last_known);
+        // The followed colour is the ball's under that filter (their set colours are one).
+        std::mem::swap(&mut x.model, &mut y.model);
+        std::mem::swap(&mut x.follow, &mut y.follow);
         self.views.swap(a, b);
         self.prev.swap(a, b);
         self.prev_at.swap(a, b);
