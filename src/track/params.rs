@@ -126,7 +126,7 @@ macro_rules! marker_params {
         /// `color_follow_frames`. 0 turns it off. Default 0 (off).
         ///
         /// Measured at 320x240 (the `lamp` preset, the right camera's white balance 32 % cooler
-        /// after 4 s): lost 8.9 % off, 0.0 % at 1.0. On `dance` it cost lost 1.45 -> 2.58 % and
+        /// after 4 s): lost 8.9 % off, 4.5 % at 1.0 (0.0 % before main c734a4a). On `dance` it cost lost 1.45 -> 2.58 % and
         /// 2 swaps, so it is not on by default yet.
         color_follow_sigmas: f64 = 0.0, check range_f(0.0, 2.0);
         /// Time constant of colour following, frames (each trusted frame moves the reference
