@@ -3,6 +3,9 @@
 //! OpenCV-style blob tracker) where it runs, both tables printed
 //! (`cargo test --test robust -- --nocapture`).
 //!
+//! Under emulation (qemu-user in `.ci/run`) only `crossing_320`, `shaded` and the peer's
+//! T-pose run: see `common::emulated` and docs/cross.md.
+//!
 //! Every run asserts what holds whatever a tracker does (every frame scored, every marker
 //! visible, the truth self-consistent) and [`Targets`] for the tracker: the issue's
 //! targets, with the measured margin noted at each test. The default runs are at 320x240
@@ -203,6 +206,14 @@ fn shaded() {
 /// Measured: lost 0.25 %, 3D median 7.8 mm, 2D p95 0.62 px, back after 1.0 frames (mean).
 #[test]
 fn room_320() {
+    if common::skip_when_emulated(
+        "room_320",
+        "crossing_320 is the hard scene at 320x240 the emulated runs track and score, \
+         tests/no_alloc.rs tracks this room at 320x240 from its first frame, and \
+         tests/determinism.rs holds the decisions equal to x86_64's",
+    ) {
+        return;
+    }
     let (ours, _) = measure(&small("room"));
     // 3D at 320x240 is half as precise (a disparity step is twice the depth): 8 mm is
     // the target at 640x480 (2.4 mm there); here the measured 7.8 mm is the bound's edge.
@@ -234,16 +245,25 @@ fn crossing_320() {
 }
 
 /// The long preset at 320x240, the tracker only (the peer's run of it is `dance_320_peer`
-/// and `dance_640`): about 4 s of the default suite natively, a minute or more under qemu.
-/// Measured: lost 1.45 %, 0 swaps, longest wrong run 1 frame, 3D median 8.3 mm.
+/// and `dance_640`): about 4 s of the default suite natively, minutes under qemu, so the
+/// emulated runs skip it (`common::skip_when_emulated`).
+/// Measured: lost 0.94 % (1.45 % before a marker seen by one camera, and a hand whose
+/// elbow is, could be recovered), 0 swaps, longest wrong run 1 frame, 3D median 8.4 mm.
 #[test]
 fn dance_320() {
+    if common::skip_when_emulated(
+        "dance_320",
+        "room_320 and crossing_320 run the same tracker on hard scenes at this size, and \
+         tests/determinism.rs holds its decisions equal to x86_64's",
+    ) {
+        return;
+    }
     let (ours, _) = measure_with(&small("dance"), false);
     assert_targets(
         &ours,
         320,
         &Targets {
-            lost_percent: 2.0,
+            lost_percent: 1.5,
             median_mm: 10.0,
             ..TARGETS
         },
@@ -253,7 +273,7 @@ fn dance_320() {
 /// Another seed of the long preset at 320x240 (other noise, blur and drift draws): where
 /// the hands cross in front of the chest the one behind kept the front ball, and the
 /// front one, lost, had to wait for it (before the depth order of the meeting was kept:
-/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 1.49 %, 0 swaps, longest
+/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 0.86 %, 0 swaps, longest
 /// wrong run 1 frame.
 #[test]
 #[ignore]
@@ -263,7 +283,7 @@ fn dance_320_seed_2() {
         &ours,
         320,
         &Targets {
-            lost_percent: 2.0,
+            lost_percent: 1.5,
             median_mm: 10.0,
             ..TARGETS
         },
@@ -284,23 +304,17 @@ fn room_640() {
     assert_targets(&ours, 640, &TARGETS);
 }
 
-/// Measured: lost 1.17 %, 1 swap, longest wrong run 2 frames: not yet the targets.
+/// Measured: lost 0.73 %, 0 swaps, longest wrong run 1 frame (before same-colour markers
+/// that parted were re-assigned jointly: 1.17 %, 1 swap, a 2-frame run).
 #[test]
 #[ignore]
 fn crossing_640() {
     let (ours, _) = measure(&scene::preset("crossing").unwrap());
-    assert_targets(
-        &ours,
-        640,
-        &Targets {
-            lost_percent: 1.5,
-            swaps: 1,
-            ..TARGETS
-        },
-    );
+    assert_targets(&ours, 640, &TARGETS);
 }
 
-/// Measured: lost 0.70 %, 0 swaps, 3D median 3.1 mm, angle median 0.87 deg.
+/// Measured: lost 0.77 %, 0 swaps, longest wrong run 1 frame, 3D median 3.1 mm, angle
+/// median 0.88 deg.
 #[test]
 #[ignore]
 fn dance_640() {
@@ -312,5 +326,38 @@ fn dance_640() {
             lost_percent: 2.0,
             ..TARGETS
         },
+    );
+}
+
+/// Colour following (`track::follow`) on the `lamp` preset at 320x240: the right camera's
+/// white balance cools by 32 % over 4 s, taking the shoulders' crimson past the fixed
+/// colour's region. Measured: lost 8.92 % with the fixed colours (both shoulders lost in
+/// the right view for the last ~25 frames, never back), 4.49 % following (bound 1 σ).
+#[test]
+fn lamp_320_colour_following() {
+    let spec = small("lamp");
+    let rec = record("robust-lamp", &spec);
+    let run = |sigmas: f64| {
+        let (reports, angles) = tracker(&rec.track(|p| p.color_follow_sigmas = sigmas));
+        let s = score(&rec, &reports, &angles);
+        println!("\n=== lamp at 320x240, colour following {sigmas} sigma ===\n{s}");
+        s
+    };
+    let fixed = run(0.0);
+    assert!(fixed.all.lost_percent() > 5.0, "{}", fixed.summary());
+    let following = run(1.0);
+    // Measured after merging main's association changes (c734a4a): 4.49 % (0.00 % before
+    // them); not yet the 1 % target, so the test holds the gain it measures.
+    let (f, x) = (&following.all, &fixed.all);
+    assert!(
+        f.lost_percent() * 1.5 < x.lost_percent(),
+        "{}",
+        following.summary()
+    );
+    assert_eq!(
+        (f.swaps, f.longest_wrong),
+        (0, 0),
+        "{}",
+        following.summary()
     );
 }

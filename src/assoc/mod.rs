@@ -26,7 +26,12 @@
 //! 3. **recovers** lost views by geometry: along the epipolar line of the other view when
 //!    it is tracked, else at stereo pairs of regions near the body's prediction, always
 //!    within the segment lengths of tracked neighbours, in a window around the prediction
-//!    when there is one.
+//!    when there is one. Same-colour markers are assigned jointly: a lost one may take the
+//!    ball a sibling is on when a free ball fits the sibling (two hands that parted, the
+//!    front one's filter having followed the other's ball). A marker one camera cannot see
+//!    is recovered in the other alone when its ray fits the body and a fresh prediction
+//!    and no same-colour sibling is unplaced; a hand whose elbow is seen by one camera
+//!    only is tried within reach of its shoulder.
 //!
 //! Its verdict per marker ([`Verdict`]: tracked, one view, lost, rejected and why) is
 //! what the pipeline reports: a view is output only when it passed. Unknown is honest; a
@@ -199,6 +204,9 @@ const MERGED_SHARE: f64 = 0.8;
 /// this many pixels, to a point this near (metres, plus its depth σ) both markers' last.
 const ONE_BALL_PX: f64 = 1.5;
 const ONE_BALL_M: f64 = 0.1;
+/// A marker triangulated this many frames ago or less has a 3D memory to rule a point out
+/// by (see [`Assoc::check_one_ball`]).
+const FRESH_3D_FRAMES: u64 = 3;
 
 /// Two same-colour markers this near (metres) have their depth order noted.
 const NEAR_M: f64 = 0.3;
@@ -227,6 +235,8 @@ struct Memory {
     undecided: u8,
     /// Frames in a row a view was reported with nothing to check it against.
     alone: [u16; 2],
+    /// Frame of the last triangulated point (`world` may be from one view's ray since).
+    at_3d: u64,
 }
 
 /// A camera of the rig: 0 = left, 1 = right.
@@ -514,12 +524,15 @@ impl Assoc {
     }
 
     /// Two same-colour markers, each seen in a different camera only, whose two views
-    /// triangulate to one point where both were last frame: one ball, seen by one
-    /// marker's filter in one camera and the other's in the other (two hands one behind
-    /// the other in both views; each camera's same-colour restriction gave the ball to a
-    /// different filter). The ball is the nearer marker's, by last frame's points; the
-    /// farther one is hidden, and its view goes (the nearer one's other view is then
-    /// found on the epipolar line).
+    /// triangulate to one point: one ball, seen by one marker's filter in one camera and
+    /// the other's in the other (two hands one behind the other in both views; each
+    /// camera's same-colour restriction gave the ball to a different filter). When one
+    /// marker's segments and prediction take the point and the other's (from a fresh
+    /// triangulation) rule it out, and no depth order says otherwise, the ball is the
+    /// first one's in both cameras (the filters are swapped in the camera at fault). Else,
+    /// when the point is where both were last frame, the ball is the nearer marker's, by
+    /// last frame's points; the farther one is hidden, and its view goes (the nearer
+    /// one's other view is then found on the epipolar line).
     fn check_one_ball(
         &mut self,
         left: &mut CameraTracker,
@@ -539,10 +552,33 @@ impl Assoc {
                 else {
                     continue;
                 };
-                let (Some(a), Some(b)) = (self.memory[i].world, self.memory[j].world) else {
+                let Some((e, err)) = self.triangulate(cal, p, q) else {
                     continue;
                 };
-                let Some((e, err)) = self.triangulate(cal, p, q) else {
+                if err > ONE_BALL_PX {
+                    continue;
+                }
+                // One marker's segments and motion take the point, the other's rule it
+                // out: the ball is the first one's, seen in both cameras, and the second
+                // one's filter followed it in one (as the hands parted). Not against a
+                // known depth order (the ball both cameras see is the front one's), and
+                // "ruled out" only counts from a marker triangulated a moment ago: after
+                // frames on one ray its remembered depth is only what the constraints made
+                // it.
+                match (self.fits(i, &e), self.fits(j, &e)) {
+                    (Some(true), Some(false)) if !self.in_front(j, i) && self.fresh_3d(j) => {
+                        right.swap_markers(i, j);
+                        self.give_ball(i, j, e);
+                        continue;
+                    }
+                    (Some(false), Some(true)) if !self.in_front(i, j) && self.fresh_3d(i) => {
+                        left.swap_markers(i, j);
+                        self.give_ball(j, i, e);
+                        continue;
+                    }
+                    _ => {}
+                }
+                let (Some(a), Some(b)) = (self.memory[i].world, self.memory[j].world) else {
                     continue;
                 };
                 let tol = ONE_BALL_M + STEREO_SIGMAS * e.sigma_depth;
@@ -559,6 +595,39 @@ impl Assoc {
                 self.veto(k, side, left, right);
             }
         }
+    }
+
+    /// Whether point `e` fits marker `i`'s segments to accepted neighbours and its
+    /// prediction; `None` with nothing to check it against.
+    fn fits(&self, i: usize, e: &PointEstimate) -> Option<bool> {
+        let (shells, near) = self.constraints(i);
+        if shells.is_empty() && near.is_none() {
+            return None;
+        }
+        Some(recover::constraint_cost(e, &shells, near, 1.0).is_some())
+    }
+
+    /// Whether marker `i` was triangulated within [`FRESH_3D_FRAMES`].
+    fn fresh_3d(&self, i: usize) -> bool {
+        let m = &self.memory[i];
+        m.world.is_some() && self.frame.saturating_sub(m.at_3d) <= FRESH_3D_FRAMES
+    }
+
+    /// After a swap in one camera (see [`Assoc::check_one_ball`]): marker `k` is seen in
+    /// both at point `e`, its sibling `other` in neither (its view was `k`'s ball).
+    fn give_ball(&mut self, k: usize, other: usize, e: PointEstimate) {
+        let w = &mut self.work[k];
+        w.live = [true, true];
+        w.est = Some(e);
+        w.accepted = true;
+        w.respawned = true;
+        w.reason = None;
+        let o = &mut self.work[other];
+        o.live = [false, false];
+        o.est = None;
+        o.accepted = false;
+        o.one_view_ok = [false, false];
+        o.reason = Some(Reason::Hidden);
     }
 
     /// Whether marker `i`'s view in `side` sits on the image of a known distractor of its
@@ -1084,6 +1153,7 @@ impl Assoc {
         };
         m.world = Some(x);
         m.at = frame;
+        m.at_3d = frame;
     }
 
     /// A marker seen in one view: its best point on that ray keeps the prediction going.
