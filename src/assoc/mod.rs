@@ -654,13 +654,20 @@ impl Assoc {
         } else {
             self.params.ball_radius_m
         };
-        self.distractors.iter().any(|&(g, x)| {
+        self.near_distractor(self.group[i], cam, px(p), r_m, view.radius.to_num())
+    }
+
+    /// Whether image point `q` of `cam` lies on the image of a known distractor of colour
+    /// group `g`: within its image radius for a ball of `r_m` metres, or `min_r_px`,
+    /// whichever is larger. One test for a tracked view ([`Assoc::on_distractor`]) and a
+    /// candidate region (`recover_single`).
+    fn near_distractor(&self, g: usize, cam: &Camera, q: DVec2, r_m: f64, min_r_px: f64) -> bool {
+        self.distractors.iter().any(|&(dg, x)| {
             let z = cam.to_camera(x).z;
-            let Some(q) = cam.project(x).filter(|_| z > 0.0) else {
+            let Some(d) = cam.project(x).filter(|_| z > 0.0) else {
                 return false;
             };
-            let r_px = (cam.fx * r_m / z).max(view.radius.to_num::<f64>());
-            g == self.group[i] && px(p).distance(q) < r_px
+            dg == g && q.distance(d) < (cam.fx * r_m / z).max(min_r_px)
         })
     }
 

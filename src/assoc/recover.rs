@@ -490,14 +490,8 @@ impl Assoc {
                 if !(1.0 / RADIUS_FACTOR..=RADIUS_FACTOR).contains(&k) {
                     continue;
                 }
-                let g = self.group[i];
-                if self.distractors.iter().any(|&(dg, y)| {
-                    dg == g
-                        && cam.project(y).is_some_and(|q| {
-                            q.distance(DVec2::new(b.cx.to_num(), b.cy.to_num()))
-                                < (cam.fx * radius_m / cam.to_camera(y).z.max(0.1)).max(2.0)
-                        })
-                }) {
+                let centre = DVec2::new(b.cx.to_num(), b.cy.to_num());
+                if self.near_distractor(self.group[i], cam, centre, radius_m, 2.0) {
                     continue;
                 }
                 if best.as_ref().is_none_or(|(c, ..)| cost < *c) {
