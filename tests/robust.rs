@@ -329,6 +329,38 @@ fn dance_640() {
     );
 }
 
+/// The wide lens (focal length x0.8, radial distortion k1 = -0.15) on the long preset at
+/// 640x480, up to just after the hands part from crossing in front of the chest (frame
+/// ~289; the balls are 5 px across in the narrower view). Before the body decided whose
+/// ball is whose after two same-colour markers met (`assoc::parted`), the front hand's
+/// filter followed the other's ball in both views, its elbow was dropped for not fitting
+/// it, and with nothing left to check it against it was reported for 11 frames on the
+/// wrong hand (7 swaps over the whole run; 1 swap in these frames). Measured now: 0 swaps;
+/// the longest wrong run is 9 frames of the hand behind reported in one view while hidden
+/// (the target is 2: not this test's subject, so not asserted). About 5 s natively; the
+/// emulated runs skip it.
+#[test]
+fn dance_640_lens_hands_part() {
+    if common::skip_when_emulated(
+        "dance_640_lens_hands_part",
+        "a 640x480 render of 310 frames is minutes under qemu; the same association code \
+         runs in crossing_320 and tests/determinism.rs holds its decisions equal to x86_64's",
+    ) {
+        return;
+    }
+    let spec = scene::preset("dance")
+        .unwrap()
+        .with_rig(scene::Rig {
+            focal_scale: 0.8,
+            ..scene::Rig::DEFAULT
+        })
+        .with_distortion(-0.15)
+        .with_frames(310);
+    let (ours, _) = measure_with(&spec, false);
+    assert_eq!(ours.all.swaps, 0, "{}", ours.summary());
+    assert!(ours.all.lost_percent() <= 2.0, "{}", ours.summary());
+}
+
 /// Colour following (`track::follow`) on the `lamp` preset at 320x240: the right camera's
 /// white balance cools by 32 % over 4 s, taking the shoulders' crimson past the fixed
 /// colour's region. Measured: lost 8.92 % with the fixed colours (both shoulders lost in

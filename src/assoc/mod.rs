@@ -28,7 +28,10 @@
 //!    within the segment lengths of tracked neighbours, in a window around the prediction
 //!    when there is one. Same-colour markers are assigned jointly: a lost one may take the
 //!    ball a sibling is on when a free ball fits the sibling (two hands that parted, the
-//!    front one's filter having followed the other's ball). A marker one camera cannot see
+//!    front one's filter having followed the other's ball). Two same-colour markers whose
+//!    views touched lately are given their two balls both ways, scored by their segments
+//!    alone, and exchange them when only the crossed way fits (`parted`: the filters'
+//!    own tracks carry no identity after the meeting). A marker one camera cannot see
 //!    is recovered in the other alone when its ray fits the body and a fresh prediction
 //!    and no same-colour sibling is unplaced; a hand whose elbow is seen by one camera
 //!    only is tried within reach of its shoulder.
@@ -42,6 +45,7 @@
 //! regions; a T-pose search attempt scans both views whole. Storage is fixed-size and
 //! allocated with the stage; nothing allocates per frame.
 
+mod parted;
 mod recover;
 mod start;
 #[cfg(test)]
@@ -300,6 +304,9 @@ pub struct Assoc {
     /// same-colour marker `j` while the two were near, both triangulated and apart. When
     /// one later hides the other, this says whose ball is seen.
     front: [[u64; MAX_MARKERS]; MAX_MARKERS],
+    /// `met[i][j]`: the last frame (+1; 0 = never) same-colour markers `i` and `j` had
+    /// views that touched in a camera (see `parted`).
+    met: [[u64; MAX_MARKERS]; MAX_MARKERS],
     work: [Work; MAX_MARKERS],
     verdicts: [Verdict; MAX_MARKERS],
     frame: u64,
@@ -342,6 +349,7 @@ impl Assoc {
             distractors: HVec::new(),
             memory: [Memory::default(); MAX_MARKERS],
             front: [[0; MAX_MARKERS]; MAX_MARKERS],
+            met: [[0; MAX_MARKERS]; MAX_MARKERS],
             work: [Work::default(); MAX_MARKERS],
             verdicts: [Verdict::SEARCHING; MAX_MARKERS],
             frame: 0,
@@ -1097,6 +1105,7 @@ impl Assoc {
             self.verdicts[i] = v;
         }
         self.note_depth_order(cal);
+        self.note_meetings(left, right);
         self.refine_model();
     }
 

@@ -9,11 +9,11 @@ use crate::body::{Near, PointEstimate, Shell, SEGMENTS, STEREO_SIGMAS};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
 use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN};
-use crate::track::{floor_px, CameraTracker, Point, Q8};
+use crate::track::{floor_px, CameraTracker, Point};
 
 /// A region's ball radius may be this factor off the marker's own (measured at the start):
 /// a region may be a partly hidden ball, or two touching ones.
-const RADIUS_FACTOR: f64 = 2.0;
+pub(super) const RADIUS_FACTOR: f64 = 2.0;
 
 /// Margin added around a predicted search window, pixels.
 const WINDOW_MARGIN_PX: f64 = 8.0;
@@ -113,12 +113,23 @@ impl Assoc {
                         Side::Right => right,
                     };
                     t.views()[i].position.and_then(|p| {
-                        let pts = self.ray_samples(i, camera(cal, side.other()), p, radius);
-                        if pts.is_empty() {
-                            None
-                        } else {
-                            window_of(cam, &pts, tw, th)
+                        let other = camera(cal, side.other());
+                        let mut acc: Option<Window> = None;
+                        // Where the body allows `i` along the ray, and where it allows a
+                        // same-colour marker `i` met: the ball may be that one's (see
+                        // `resolve_parted`).
+                        for k in 0..self.n {
+                            if k != i
+                                && !(self.group[k] == self.group[i] && self.met_recently(i, k))
+                            {
+                                continue;
+                            }
+                            let pts = self.ray_samples(k, other, p, radius);
+                            if !pts.is_empty() {
+                                acc = union(acc, window_of(cam, &pts, tw, th));
+                            }
                         }
+                        acc.flatten()
                     })
                 } else {
                     let (shells, near) = self.constraints(i);
@@ -155,9 +166,9 @@ impl Assoc {
         plan
     }
 
-    /// Points along the ray of marker `i`'s view at pixel `p` in `cam` where the body and
-    /// the prediction allow it (each within twice its tolerance), or the whole depth range
-    /// if nothing constrains it; each with `radius` for the window.
+    /// Points along the ray of a view at pixel `p` in `cam` where marker `i`'s body and
+    /// prediction allow it (each within twice its tolerance), or the whole depth range if
+    /// nothing constrains it; each with `radius` for the window.
     fn ray_samples(
         &self,
         i: usize,
@@ -212,6 +223,7 @@ impl Assoc {
                 self.scans += u64::from(plan[1].1.flatten().is_none());
             }
         }
+        self.resolve_parted(left, right, lf, rf, scanned, cal);
         for _ in 0..PASSES {
             let mut progress = false;
             for i in 0..self.n {
@@ -550,7 +562,7 @@ impl Assoc {
     }
 
     /// Whether region `b` of group `g` in `side` holds another live marker's view.
-    fn claimed(&self, i: usize, side: Side, t: &CameraTracker, b: &Blob) -> bool {
+    pub(super) fn claimed(&self, i: usize, side: Side, t: &CameraTracker, b: &Blob) -> bool {
         self.claimant(i, side, t, b).is_some()
     }
 
@@ -583,14 +595,7 @@ impl Assoc {
             }
             cost += (k.ln() / RADIUS_FACTOR.ln()).powi(2);
         }
-        // A ball of the marker's colour that stood still in the room at the start is not
-        // the marker (it was there while the marker was elsewhere).
-        let g = self.group[i];
-        if self
-            .distractors
-            .iter()
-            .any(|&(dg, x)| dg == g && x.distance(p.world) <= DISTRACTOR_M + p.point.sigma_depth)
-        {
+        if self.on_known_distractor(i, p) {
             return None;
         }
         // Out of reach of where it was last seen (whatever its velocity was).
@@ -617,6 +622,15 @@ impl Assoc {
         Some(cost)
     }
 
+    /// Whether pairing `p` is a ball of marker `i`'s colour that stood still in the room at
+    /// the start: not the marker (it was there while the marker was elsewhere).
+    pub(super) fn on_known_distractor(&self, i: usize, p: &Pairing) -> bool {
+        let g = self.group[i];
+        self.distractors
+            .iter()
+            .any(|&(dg, x)| dg == g && x.distance(p.world) <= DISTRACTOR_M + p.point.sigma_depth)
+    }
+
     /// Marker `i` is seen in `anchor` only: its region in the other view, along the
     /// anchor's epipolar line.
     fn recover_view(
@@ -633,17 +647,8 @@ impl Assoc {
             Side::Right => (right, left),
         };
         let pa = ta.views()[i].position?;
-        let ra = ta.views()[i].radius.max(Q8::ONE);
         // The anchor's view as a region of its own radius at its centre.
-        let a = Blob {
-            area: (ra.to_num::<f64>().powi(2) * std::f64::consts::PI) as u32,
-            cx: pa.x,
-            cy: pa.y,
-            min_x: floor_px(pa.x - ra),
-            min_y: floor_px(pa.y - ra),
-            max_x: floor_px(pa.x + ra),
-            max_y: floor_px(pa.y + ra),
-        };
+        let a = super::parted::view_blob(ta, i)?;
         let mut best: Option<(f64, Blob, Pairing)> = None;
         for b in tl.blobs(g) {
             if !b.is_marker_like() || self.claimed(i, anchor.other(), tl, b) {

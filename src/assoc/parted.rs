@@ -1,0 +1,306 @@
+//! Same-colour markers that met: whose ball is whose is decided by the body, not by the
+//! filters.
+//!
+//! Two hands of one colour that cross in front of the chest are one region in a view for a
+//! while. The filters see colour only: as the hands part, either filter may follow either
+//! ball, and its track, and so the prediction made from it, follows the ball it took. Each
+//! marker's own history is then no evidence of its identity. What was tracked apart from
+//! the two is: the segments to their neighbours (each hand's forearm to its own elbow). So
+//! for two same-colour arm markers whose views touched in a camera within
+//! [`MET_FRAMES`], the two balls their views are on are given to them both ways, each
+//! way scored by the segments alone; when the way the filters hold breaks the body and
+//! the crossed way fits it, the filters are exchanged. This runs after the recovery scan
+//! and before the recovery passes, so a marker one filter left behind is found again
+//! where its segments put it.
+//!
+//! Measured on `dance` at 640x480 with the wide lens (focal x0.8, k1 -0.15), seeds 1-3:
+//! identity swaps 7/5/5 before, 1/5/1 after (lost 1.44/2.53/0.99 % before, 0.65/2.53/0.47
+//! % after); `dance` 640 seed 3: 5 swaps before, 0 after. Seed 2 is left: there the front
+//! hand's two views part onto different balls and triangulate to nothing, so there is no
+//! ball to give it. Cost: per same-colour arm pair that met, a few pairings of the
+//! regions already scanned.
+
+use super::start::Pairing;
+use super::{Assoc, Side};
+use crate::body::PointEstimate;
+use crate::frame::YuyvFrame;
+use crate::stereo::StereoCalibration;
+use crate::track::region::Blob;
+use crate::track::{floor_px, CameraTracker, Q8};
+
+/// Two same-colour markers whose views touched in a camera this many frames ago or less
+/// may hold each other's balls (see the module docs).
+pub(super) const MET_FRAMES: u64 = 45;
+
+/// Most candidate pairings kept for one ball (its view paired with each free region of
+/// the other camera).
+const MAX_CANDIDATES: usize = 8;
+
+/// Where one view of a ball comes from.
+#[derive(Clone, Copy, Debug)]
+enum Source {
+    /// The view a marker's filter holds.
+    Filter,
+    /// A free region of the last scan.
+    Region(Blob),
+}
+
+/// A ball a marker's views are on, as one 3D candidate: a source per camera and the point.
+#[derive(Clone, Copy, Debug)]
+struct Ball {
+    views: [Source; 2],
+    pairing: Pairing,
+}
+
+/// The region a tracked view is, as a disk of the view's radius at its centre.
+pub(super) fn view_blob(t: &CameraTracker, k: usize) -> Option<Blob> {
+    let view = t.views().get(k)?;
+    let p = view.position?;
+    let r = view.radius.max(Q8::ONE);
+    Some(Blob {
+        area: (r.to_num::<f64>().powi(2) * std::f64::consts::PI) as u32,
+        cx: p.x,
+        cy: p.y,
+        min_x: floor_px(p.x - r),
+        min_y: floor_px(p.y - r),
+        max_x: floor_px(p.x + r),
+        max_y: floor_px(p.y + r),
+    })
+}
+
+impl Assoc {
+    /// Whether same-colour markers `i` and `j` met within [`MET_FRAMES`].
+    pub(super) fn met_recently(&self, i: usize, j: usize) -> bool {
+        let at = self.met[i][j];
+        at > 0 && self.frame + 1 - at <= MET_FRAMES
+    }
+
+    /// Notes the same-colour markers whose views touch in a camera this frame.
+    pub(super) fn note_meetings(&mut self, left: &CameraTracker, right: &CameraTracker) {
+        for t in [left, right] {
+            for i in 0..self.n {
+                for j in i + 1..self.n {
+                    if self.group[i] != self.group[j] || !(t.is_tracked(i) && t.is_tracked(j)) {
+                        continue;
+                    }
+                    let (vi, vj) = (&t.views()[i], &t.views()[j]);
+                    let (Some(p), Some(q)) = (vi.position, vj.position) else {
+                        continue;
+                    };
+                    let touch = (vi.radius + vj.radius).to_bits() as i64;
+                    if p.dist2(q) < touch * touch {
+                        self.met[i][j] = self.frame + 1;
+                        self.met[j][i] = self.frame + 1;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Marker `k`'s ball as 3D candidates: its two views, or its one view paired with each
+    /// free marker-like region of the other camera's last scan. Empty when lost in both
+    /// (`exchange` is for that) or nothing pairs.
+    fn ball_of(
+        &self,
+        k: usize,
+        left: &CameraTracker,
+        right: &CameraTracker,
+        scanned: [bool; 2],
+        cal: &StereoCalibration,
+    ) -> heapless::Vec<Ball, MAX_CANDIDATES> {
+        let mut out = heapless::Vec::new();
+        let live = self.work[k].live;
+        let blobs = [view_blob(left, k), view_blob(right, k)];
+        match (live, blobs) {
+            ([true, true], [Some(l), Some(r)]) => {
+                if let Some(pairing) = self.pair(cal, &l, &r) {
+                    let _ = out.push(Ball {
+                        views: [Source::Filter, Source::Filter],
+                        pairing,
+                    });
+                }
+            }
+            ([true, false], [Some(anchor), _]) | ([false, true], [_, Some(anchor)]) => {
+                let side = if live[0] { Side::Left } else { Side::Right };
+                let other = side.other();
+                if !scanned[other.index()] {
+                    return out;
+                }
+                let t = match other {
+                    Side::Left => left,
+                    Side::Right => right,
+                };
+                let g = self.group[k];
+                for b in t.blobs(g) {
+                    if !b.is_marker_like() || self.claimed(k, other, t, b) {
+                        continue;
+                    }
+                    let (pairing, views) = match side {
+                        Side::Left => (
+                            self.pair(cal, &anchor, b),
+                            [Source::Filter, Source::Region(*b)],
+                        ),
+                        Side::Right => (
+                            self.pair(cal, b, &anchor),
+                            [Source::Region(*b), Source::Filter],
+                        ),
+                    };
+                    if let Some(pairing) = pairing {
+                        if out.push(Ball { views, pairing }).is_err() {
+                            break;
+                        }
+                    }
+                }
+            }
+            _ => {}
+        }
+        out
+    }
+
+    /// How well point `p` fits marker `k`'s segments to its accepted neighbours alone
+    /// (not its prediction: see the module docs), with its size and the known
+    /// distractors: `Σ (residual / tol)²`, or `None` when its size or a distractor rules it
+    /// out, or a segment is over `limit` tolerances.
+    fn segments_fit(&self, k: usize, p: &Pairing, limit: f64) -> Option<f64> {
+        let own = self.memory[k].radius_m;
+        if own > 0.0 {
+            let f = p.radius_m / own;
+            if !(1.0 / super::recover::RADIUS_FACTOR..=super::recover::RADIUS_FACTOR).contains(&f) {
+                return None;
+            }
+        }
+        if self.on_known_distractor(k, p) {
+            return None;
+        }
+        let (shells, _) = self.constraints(k);
+        super::recover::constraint_cost(&p.point, &shells, None, limit)
+    }
+
+    /// Of `balls`, the one that fits marker `k` best: `(cost, fits within tolerance, ball)`.
+    fn best_for(&self, k: usize, balls: &[Ball]) -> Option<(f64, bool, Ball)> {
+        let mut best: Option<(f64, bool, Ball)> = None;
+        for b in balls {
+            let Some(cost) = self.segments_fit(k, &b.pairing, f64::INFINITY) else {
+                continue;
+            };
+            let fits = self.segments_fit(k, &b.pairing, 1.0).is_some();
+            if best.as_ref().is_none_or(|(c, ..)| cost < *c) {
+                best = Some((cost, fits, *b));
+            }
+        }
+        best
+    }
+
+    /// Same-colour arm markers that met and are on two balls now (each in both views, or
+    /// in one with a free region of its colour on its epipolar line in the other): when the assignment the filters hold
+    /// breaks a segment (over its tolerance, as `check_body` rejects) and the crossed one
+    /// fits every segment of both and costs less, the two exchange balls. The body's own
+    /// threshold decides; there is no margin on top (a held assignment that breaks the
+    /// body would be rejected anyway). Both need a segment to an accepted neighbour
+    /// (nothing else here says which is which).
+    pub(super) fn resolve_parted<T: AsRef<[u8]>>(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        lf: Option<&YuyvFrame<T>>,
+        rf: Option<&YuyvFrame<T>>,
+        scanned: [bool; 2],
+        cal: &StereoCalibration,
+    ) {
+        for i in 0..self.n {
+            for j in i + 1..self.n {
+                if self.group[i] != self.group[j]
+                    || self.role[i].is_none()
+                    || self.role[j].is_none()
+                    || !(self.recovery[i] && self.recovery[j])
+                    || !self.met_recently(i, j)
+                    || self.constraints(i).0.is_empty()
+                    || self.constraints(j).0.is_empty()
+                {
+                    continue;
+                }
+                // One ball under both filters in a camera is no parting.
+                let same = [(&*left, 0), (&*right, 1)].iter().any(|&(t, s)| {
+                    let w = (self.work[i].live[s], self.work[j].live[s]);
+                    match (w, view_blob(t, i), t.views()[j].position) {
+                        ((true, true), Some(b), Some(q)) => b.contains(q, 2),
+                        _ => false,
+                    }
+                });
+                if same {
+                    continue;
+                }
+                let bi = self.ball_of(i, left, right, scanned, cal);
+                let bj = self.ball_of(j, left, right, scanned, cal);
+                let (Some(ii), Some(jj), Some(ij), Some(ji)) = (
+                    self.best_for(i, &bi),
+                    self.best_for(j, &bj),
+                    self.best_for(i, &bj),
+                    self.best_for(j, &bi),
+                ) else {
+                    continue;
+                };
+                let straight = ii.0 + jj.0;
+                let crossed = ij.0 + ji.0;
+                if (ii.1 && jj.1) || !(ij.1 && ji.1) || crossed >= straight {
+                    continue;
+                }
+                self.cross(i, j, ij.2, ji.2, left, right, lf, rf, cal);
+            }
+        }
+    }
+
+    /// Marker `i` takes ball `for_i` (one of `j`'s views' ball), `j` takes `for_j` (on
+    /// `i`'s): a filter both markers' balls hold in a camera is exchanged, free regions
+    /// are respawned on.
+    #[allow(clippy::too_many_arguments)]
+    fn cross<T: AsRef<[u8]>>(
+        &mut self,
+        i: usize,
+        j: usize,
+        for_i: Ball,
+        for_j: Ball,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        lf: Option<&YuyvFrame<T>>,
+        rf: Option<&YuyvFrame<T>>,
+        cal: &StereoCalibration,
+    ) {
+        for side in [Side::Left, Side::Right] {
+            let s = side.index();
+            let t = Self::tracker(side, left, right);
+            let frame = match side {
+                Side::Left => lf,
+                Side::Right => rf,
+            };
+            let (a, b) = (for_i.views[s], for_j.views[s]);
+            // `i`'s ball here is `j`'s filter's view (or `j`'s is `i`'s): the filters
+            // change hands, a marker whose view was not live takes the other's state.
+            if matches!(a, Source::Filter) || matches!(b, Source::Filter) {
+                t.swap_markers(i, j);
+            }
+            if let Some(f) = frame {
+                if let Source::Region(r) = a {
+                    t.respawn(i, &r, f, true);
+                }
+                if let Source::Region(r) = b {
+                    t.respawn(j, &r, f, true);
+                }
+            }
+        }
+        for (k, ball) in [(i, for_i), (j, for_j)] {
+            let u = cal.uncertainty(ball.pairing.world, self.params.pixel_sigma);
+            let w = &mut self.work[k];
+            w.live = [left.is_tracked(k), right.is_tracked(k)];
+            w.respawned = true;
+            w.accepted = w.live[0] && w.live[1];
+            w.reason = None;
+            w.est = Some(PointEstimate {
+                x: ball.pairing.world,
+                view: u.view,
+                sigma_lateral: u.lateral,
+                sigma_depth: u.depth,
+            });
+        }
+    }
+}
