@@ -335,10 +335,10 @@ fn dance_640() {
 /// ball is whose after two same-colour markers met (`assoc::parted`), the front hand's
 /// filter followed the other's ball in both views, its elbow was dropped for not fitting
 /// it, and with nothing left to check it against it was reported for 11 frames on the
-/// wrong hand (7 swaps over the whole run; 1 swap in these frames). Measured now: 0 swaps;
-/// the longest wrong run is 9 frames of the hand behind reported in one view while hidden
-/// (the target is 2: not this test's subject, so not asserted). About 5 s natively; the
-/// emulated runs skip it.
+/// wrong hand (in these frames: 6 swaps, 1.77 % lost). Measured now: 0 swaps, 0.23 %
+/// lost; the longest wrong run is 9 frames of the hand behind reported in one view while
+/// hidden (the target is 2: not this test's subject, so not asserted). About 10 s
+/// natively on a shared machine; the emulated runs skip it.
 #[test]
 fn dance_640_lens_hands_part() {
     if common::skip_when_emulated(

@@ -13,12 +13,14 @@
 //! and before the recovery passes, so a marker one filter left behind is found again
 //! where its segments put it.
 //!
+//! Where one marker has both views and its sibling one, with no free region to pair that
+//! one with (the balls still touch in the other camera), the same rule is applied to the
+//! two filters of the camera that sees both ([`Assoc::part_views`]).
+//!
 //! Measured on `dance` at 640x480 with the wide lens (focal x0.8, k1 -0.15), seeds 1-3:
-//! identity swaps 7/5/5 before, 1/5/1 after (lost 1.44/2.53/0.99 % before, 0.65/2.53/0.47
-//! % after); `dance` 640 seed 3: 5 swaps before, 0 after. Seed 2 is left: there the front
-//! hand's two views part onto different balls and triangulate to nothing, so there is no
-//! ball to give it. Cost: per same-colour arm pair that met, a few pairings of the
-//! regions already scanned.
+//! identity swaps 7/5/5 before, 1/0/0 after (lost 1.44/2.53/0.99 % before,
+//! 0.65/0.40/0.32 % after); `dance` 640 seed 3: 5 swaps before, 0 after. Cost: per
+//! same-colour arm pair that met, a few pairings of the regions already scanned.
 
 use super::start::Pairing;
 use super::{Assoc, Side};
@@ -230,24 +232,134 @@ impl Assoc {
                 if same {
                     continue;
                 }
-                let bi = self.ball_of(i, left, right, scanned, cal);
-                let bj = self.ball_of(j, left, right, scanned, cal);
-                let (Some(ii), Some(jj), Some(ij), Some(ji)) = (
-                    self.best_for(i, &bi),
-                    self.best_for(j, &bj),
-                    self.best_for(i, &bj),
-                    self.best_for(j, &bi),
-                ) else {
-                    continue;
-                };
-                let straight = ii.0 + jj.0;
-                let crossed = ij.0 + ji.0;
-                if (ii.1 && jj.1) || !(ij.1 && ji.1) || crossed >= straight {
-                    continue;
+                if !self.part_balls(i, j, left, right, lf, rf, scanned, cal) {
+                    self.part_views(i, j, left, right, cal);
                 }
-                self.cross(i, j, ij.2, ji.2, left, right, lf, rf, cal);
             }
         }
+    }
+
+    /// [`Assoc::resolve_parted`] on two balls: whether `i` and `j` exchanged them.
+    #[allow(clippy::too_many_arguments)]
+    fn part_balls<T: AsRef<[u8]>>(
+        &mut self,
+        i: usize,
+        j: usize,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        lf: Option<&YuyvFrame<T>>,
+        rf: Option<&YuyvFrame<T>>,
+        scanned: [bool; 2],
+        cal: &StereoCalibration,
+    ) -> bool {
+        let bi = self.ball_of(i, left, right, scanned, cal);
+        let bj = self.ball_of(j, left, right, scanned, cal);
+        let (Some(ii), Some(jj), Some(ij), Some(ji)) = (
+            self.best_for(i, &bi),
+            self.best_for(j, &bj),
+            self.best_for(i, &bj),
+            self.best_for(j, &bi),
+        ) else {
+            return false;
+        };
+        let straight = ii.0 + jj.0;
+        let crossed = ij.0 + ji.0;
+        if (ii.1 && jj.1) || !(ij.1 && ji.1) || crossed >= straight {
+            return false;
+        }
+        self.cross(i, j, ij.2, ji.2, left, right, lf, rf, cal);
+        true
+    }
+
+    /// [`Assoc::resolve_parted`] where one marker has both views and its sibling one, in
+    /// camera `c`, with no free region to pair it with (the balls still touch in the
+    /// other camera): the two filters in `c` may hold each other's balls. Held, the first
+    /// one's views make a point, the sibling's view a ray; crossed in `c`, the first one
+    /// takes the sibling's view there and the sibling the first one's. The same rule: the
+    /// held way breaks a segment (the point's, or no point on the ray fits), the crossed
+    /// way fits both and costs less; then the filters in `c` are exchanged.
+    fn part_views(
+        &mut self,
+        i: usize,
+        j: usize,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        let (wi, wj) = (self.work[i].live, self.work[j].live);
+        let (both, single) = match (wi, wj) {
+            ([true, true], [a, b]) if a != b => (i, j),
+            ([a, b], [true, true]) if a != b => (j, i),
+            _ => return,
+        };
+        let c = if self.work[single].live[0] {
+            Side::Left
+        } else {
+            Side::Right
+        };
+        let (tc, to) = match c {
+            Side::Left => (&*left, &*right),
+            Side::Right => (&*right, &*left),
+        };
+        let (Some(own_c), Some(own_o), Some(sib_c)) = (
+            view_blob(tc, both),
+            view_blob(to, both),
+            view_blob(tc, single),
+        ) else {
+            return;
+        };
+        let point = |a: &Blob, o: &Blob| match c {
+            Side::Left => self.pair(cal, a, o),
+            Side::Right => self.pair(cal, o, a),
+        };
+        // `(cost, fits)` of marker `k` at a point, or on the ray of view `b` in `c`.
+        let at_point = |k: usize, p: Option<Pairing>| {
+            let p = p?;
+            let cost = self.segments_fit(k, &p, f64::INFINITY)?;
+            Some((cost, self.segments_fit(k, &p, 1.0).is_some()))
+        };
+        let on_ray = |k: usize, b: &Blob| {
+            let (origin, dir) = super::ray(super::camera(cal, c), b.centre());
+            let (shells, _) = self.constraints(k);
+            let (_, cost) =
+                crate::body::best_on_ray(origin, dir, super::DEPTH_RANGE, &shells, None)?;
+            Some((cost, cost <= shells.len() as f64))
+        };
+        let (Some(a), Some(b), Some(x), Some(y)) = (
+            at_point(both, point(&own_c, &own_o)),
+            on_ray(single, &sib_c),
+            at_point(both, point(&sib_c, &own_o)),
+            on_ray(single, &own_c),
+        ) else {
+            return;
+        };
+        let (straight, crossed) = (a.0 + b.0, x.0 + y.0);
+        if (a.1 && b.1) || !(x.1 && y.1) || crossed >= straight {
+            return;
+        }
+        let taken = point(&sib_c, &own_o);
+        Self::tracker(c, left, right).swap_markers(i, j);
+        for k in [i, j] {
+            let w = &mut self.work[k];
+            w.live = [left.is_tracked(k), right.is_tracked(k)];
+            w.respawned = true;
+            w.reason = None;
+            w.accepted = false;
+            w.est = None;
+        }
+        // The point is checked with the rest next frame; this frame it is the crossed one.
+        if let Some(p) = taken {
+            let u = cal.uncertainty(p.world, self.params.pixel_sigma);
+            let w = &mut self.work[both];
+            w.accepted = true;
+            w.est = Some(PointEstimate {
+                x: p.world,
+                view: u.view,
+                sigma_lateral: u.lateral,
+                sigma_depth: u.depth,
+            });
+        }
+        self.work[single].one_view_ok[c.index()] = true;
     }
 
     /// Marker `i` takes ball `for_i` (one of `j`'s views' ball), `j` takes `for_j` (on
