@@ -58,9 +58,10 @@ impl CameraTracker {
         // The prediction: the particles' mean after the motion step, before the colours
         // weigh them.
         let (mut px_sum, mut py_sum) = (0i64, 0i64);
+        let (pos_noise, vel_noise) = m.noise_beside(own, &siblings);
         for (pt, w) in m.particles.iter_mut().zip(m.weights.iter_mut()) {
             if predict {
-                let [nx, ny, nvx, nvy] = noise4(rng, m.pos_mult, m.vel_mult);
+                let [nx, ny, nvx, nvy] = noise4(rng, pos_noise, vel_noise);
                 pt.x += pt.vx + nx;
                 pt.y += pt.vy + ny;
                 pt.vx += nvx;
@@ -432,7 +433,7 @@ fn refine<T: AsRef<[u8]>>(
     }
     let measured = radius_of_area(area).max(256);
     let old = m.radius_q8.max(256);
-    m.radius_q8 = measured.clamp(old * 4 / 5, old * 5 / 4);
+    m.measured(measured.clamp(old * 4 / 5, old * 5 / 4));
     Region {
         centre: Some(centre),
         area,

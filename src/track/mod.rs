@@ -5,9 +5,11 @@
 //! frame, [`CameraTracker::step`] runs two phases:
 //!
 //! 1. **Track** every tracked marker: predict each particle with constant velocity plus
-//!    noise, observe its pixel's likelihood (integer, [`crate::color`]), zero it where the
-//!    same-colour restriction applies, normalise, take the weighted centroid, refine it
-//!    with the colour centroid of nearby pixels, and resample (systematic, low variance).
+//!    noise (scaled to the marker's size in the image, see
+//!    [`params::MarkerParams::noise_radius_px`]), observe its pixel's likelihood (integer,
+//!    [`crate::color`]), zero it where the same-colour restriction applies, normalise,
+//!    take the weighted centroid, refine it with the colour centroid of nearby pixels, and
+//!    resample (systematic, low variance).
 //!    When at least `lost_fraction` of the particles are below `low_likelihood` of the
 //!    peak, the marker is lost: its particles are dropped and it is reported as unknown.
 //! 2. **Search**, only when some marker is uninitialised or lost: scan the frame once for
@@ -237,9 +239,12 @@ struct MarkerTrack {
     /// The reference colour's following of the ball's drift ([`follow`]).
     follow: Follow,
     p: MarkerParams,
-    /// Noise multipliers: `noise_q8 = (irwin_hall * mult) >> 8`.
+    /// The configured noise σ's, Q8 px (per frame); [`MarkerTrack::noise`] scales them to
+    /// the marker's size.
     pos_mult: i32,
     vel_mult: i32,
+    /// `noise_radius_px` in Q8 px; 0: no scaling.
+    noise_radius_q8: i32,
     low_thr: u16,
     lost_at: usize,
     region_d2: u32,
@@ -248,8 +253,57 @@ struct MarkerTrack {
     weights: Vec<u32>,
     state: MarkerState,
     radius_q8: i32,
+    /// The marker's radius when not hidden, Q8 px: the largest measured radius, forgetting
+    /// 1/256 of itself per measurement (so a ball half hidden for a second keeps its size;
+    /// a person stepping away shrinks it within seconds). Scales the noise.
+    size_q8: i32,
     last_known: Option<(Point, u64)>,
 }
+
+impl MarkerTrack {
+    /// The prediction's position and velocity noise σ (Q8 px, per frame) for the marker's
+    /// size: the configured ones times `size / noise_radius_px`, at most 1 and at least
+    /// 1/4. The noise decides what share of the particles lands on the ball (the loss test
+    /// counts them), so it follows the ball's size in the image, as its motion in pixels
+    /// does: a smaller camera image or a farther person shrinks both. It follows the
+    /// unhidden size, not this frame's radius: a ball sliding behind another must still be
+    /// lost (shrinking its noise with it would let the filter cling to the last sliver and
+    /// then to whatever hides it).
+    fn noise(&self) -> (i32, i32) {
+        if self.noise_radius_q8 <= 0 {
+            return (self.pos_mult, self.vel_mult);
+        }
+        let scale = (self.size_q8.max(256) as i64 * 256 / self.noise_radius_q8 as i64)
+            .clamp(NOISE_SCALE_MIN, 256);
+        let at = |mult: i32| ((mult as i64 * scale) >> 8) as i32;
+        (at(self.pos_mult), at(self.vel_mult))
+    }
+
+    /// [`MarkerTrack::noise`] for a marker last at `own`, unless a same-colour sibling was
+    /// within two sizes + 2 px of it (`siblings`: their last positions). Beside a sibling the
+    /// colours cannot tell the two balls apart: there the noise stays as configured, so a
+    /// ball sliding behind its sibling is lost (and recovery, which skips regions a sibling
+    /// holds, decides which ball is whose when they part) rather than followed to its last
+    /// sliver and on to the sibling in front of it.
+    fn noise_beside(&self, own: Point, siblings: &[Point]) -> (i32, i32) {
+        let crowd = (2 * self.size_q8.max(256) + 512) as i64;
+        if siblings.iter().any(|s| s.dist2(own) < crowd * crowd) {
+            (self.pos_mult, self.vel_mult)
+        } else {
+            self.noise()
+        }
+    }
+
+    /// Takes this frame's measured radius `r` (Q8 px) and updates the size.
+    fn measured(&mut self, r: i32) {
+        self.radius_q8 = r;
+        self.size_q8 = r.max(self.size_q8 - self.size_q8 / 256);
+    }
+}
+
+/// Smallest scale of the prediction's noise (256ths): a quarter, for markers under a
+/// quarter of `noise_radius_px` (such tiny regions are near `min_region_px` anyway).
+const NOISE_SCALE_MIN: i64 = 64;
 
 struct Group {
     /// Members in image order for initialisation: `r_*` first, then others, then `l_*`
@@ -402,6 +456,7 @@ impl CameraTracker {
                 p,
                 pos_mult: noise_mult(p.position_noise_px),
                 vel_mult: noise_mult(p.velocity_noise_px),
+                noise_radius_q8: noise_mult(p.noise_radius_px),
                 low_thr: (p.low_likelihood * 65535.0).round() as u16,
                 lost_at: ((p.lost_fraction * n as f64).ceil() as usize).clamp(1, n),
                 region_d2,
@@ -410,6 +465,7 @@ impl CameraTracker {
                 weights: vec![0; n],
                 state: MarkerState::Searching,
                 radius_q8: 4 * 256,
+                size_q8: 0,
                 last_known: None,
             });
         }
@@ -834,6 +890,75 @@ mod tests {
             }
             assert!(stale <= 2, "frame {k}: still reported where it vanished");
         }
+    }
+
+    #[test]
+    fn the_noise_follows_the_markers_size() {
+        let mut ms = [marker("a", RED)];
+        ms[0].params.noise_radius_px = 7.0;
+        let mut t = CameraTracker::new(&ms, 96, 64, 1, 0);
+        let m = &mut t.markers[0];
+        let (pos, vel) = (m.pos_mult, m.vel_mult);
+        assert_eq!((pos, vel), (3 * 256, 3 * 256));
+        // Half the reference radius: half the noise; larger: as configured; tiny: a quarter.
+        m.measured(7 * 128);
+        assert_eq!(m.noise(), (pos / 2, vel / 2));
+        m.measured(20 * 256);
+        assert_eq!(m.noise(), (pos, vel));
+        // The size forgets slowly: a frame or a hundred of a hidden ball keep it.
+        m.measured(256);
+        assert_eq!((m.radius_q8, m.size_q8), (256, 20 * 256 - 20));
+        for _ in 0..100 {
+            m.measured(256);
+        }
+        assert!(m.size_q8 > 12 * 256, "{}", m.size_q8);
+        assert_eq!(m.noise(), (pos, vel));
+        m.size_q8 = 0;
+        assert_eq!(m.noise(), (pos / 4, vel / 4));
+        // Beside a same-colour marker (within 2 sizes + 2 px), as configured.
+        m.size_q8 = 7 * 128;
+        let own = Point::from_px(50, 30);
+        assert_eq!(m.noise_beside(own, &[]), (pos / 2, vel / 2));
+        assert_eq!(m.noise_beside(own, &[Point::from_px(58, 30)]), (pos, vel));
+        assert_eq!(
+            m.noise_beside(own, &[Point::from_px(59, 30)]),
+            (pos / 2, vel / 2)
+        );
+        m.noise_radius_q8 = 0;
+        assert_eq!(m.noise(), (pos, vel));
+    }
+
+    /// Recoveries of a ball of radius 3 px moving steadily for 60 frames, with the noise
+    /// scaled to its size or not.
+    fn small_ball_recoveries(noise_radius_px: f64) -> u32 {
+        let mut ms = [marker("a", RED)];
+        ms[0].params.noise_radius_px = noise_radius_px;
+        let mut t = CameraTracker::new(&ms, 96, 64, 5, 0);
+        for k in 0..60 {
+            let x = 20.0 + k as f64 * 0.9;
+            let y = 30.0 + 8.0 * (k as f64 * 0.2).sin();
+            let b = frame(96, 64, &[(x, y, 3.0, RED)]);
+            let f = YuyvFrame::new_checked(&b[..], 96, 64).unwrap();
+            let v = t.step(&f)[0];
+            let p = v.position.expect("the ball is always found");
+            assert!(
+                (p.u() - x).abs() < 1.5 && (p.v() - y).abs() < 1.5,
+                "{k}: {p:?}"
+            );
+        }
+        t.views()[0].recoveries
+    }
+
+    #[test]
+    fn a_small_ball_is_not_lost_by_noise_larger_than_itself() {
+        // Unscaled, the 3 px noise throws most particles off a 3 px ball: the loss test fires
+        // and the ball is recovered every few frames. Scaled to the ball, hardly ever.
+        let (scaled, unscaled) = (small_ball_recoveries(7.0), small_ball_recoveries(0.0));
+        assert!(scaled <= 2, "scaled noise: {scaled} recoveries");
+        assert!(
+            unscaled >= 4 * scaled.max(1),
+            "unscaled noise: {unscaled} recoveries"
+        );
     }
 
     #[test]

@@ -99,13 +99,38 @@ macro_rules! marker_params {
         particles: u32 = 128, check range_u(8, MAX_PARTICLES);
         /// σ of the likelihood `exp(-d²/2σ²)`, in colour-distance units (see `color`). Default 24.
         sigma: u32 = 24, check range_u(1, 1000);
-        /// Standard deviation of the position noise added at each prediction, px. Default 3.0.
+        /// Standard deviation of the position noise added at each prediction, px, for a marker
+        /// seen `noise_radius_px` or larger (see there). Default 3.0.
         position_noise_px: f64 = 3.0, check range_f(0.0, 100.0);
-        /// Standard deviation of the velocity noise added at each prediction, px/frame. Default 3.0.
+        /// Standard deviation of the velocity noise added at each prediction, px/frame, for a
+        /// marker seen `noise_radius_px` or larger. Default 3.0.
         ///
         /// Measured on the rendered `arms` scene (hands up to ~20 px/frame): 1.0 loses the hands
         /// 139 times in 140 frames (each one a recovery scan), 2.0 18 times, 3.0 never.
         velocity_noise_px: f64 = 3.0, check range_f(0.0, 100.0);
+        /// The marker radius (px) the two noises are set for; 0 (the default) leaves them
+        /// unscaled. A marker smaller in the image (its unhidden radius: the largest measured
+        /// lately) gets both noises scaled down by radius / this (down to a quarter), so a
+        /// ball and its motion half as large in the image (a camera with half the resolution,
+        /// a person twice as far) meet the same noise in units of the ball: the same share of
+        /// particles lands on it. Not while a same-colour marker is within two radii + 2 px:
+        /// there the colours cannot tell the balls apart, and the configured noise loses a
+        /// ball sliding behind its sibling, so that recovery decides whose ball is whose when
+        /// they part. 7.0 is the ball at 640x480 in the rendered scenes, where the noises
+        /// were measured.
+        ///
+        /// Why: at 320x240 (ball radius ~3.2 px) the unscaled 3 px noises throw most particles
+        /// off the ball (23 % land on it, 38 % at 640x480), so the filter's own loss test
+        /// fires on 7 % of the views (`room`, seed 1): each a recovery scan and a velocity
+        /// reset. Measured with 7.0 (the zz scorer, seeds 1-6 of `crossing` and `dance` at
+        /// 320x240): recoveries 4-5x fewer, lost, re-acquisition and 3D median better, and
+        /// 3 identity swaps in 12 runs against 15 unscaled; but 3 of those 3 are in runs that
+        /// had none, and at 640x480 seed 1 `crossing` lost 0.73 -> 0.91 % and `dance` got a
+        /// 3-frame wrong run. So it is not on by default yet. Without the same-colour
+        /// exception (or scaled by this frame's radius, which shrinks as a ball is hidden) it
+        /// swapped far more: the filter clung to a hidden ball's last sliver and then to the
+        /// sibling in front of it.
+        noise_radius_px: f64 = 0.0, check range_f(0.0, 1000.0);
         /// A particle whose likelihood is below this fraction of the peak counts as "low". Default 0.05.
         low_likelihood: f64 = 0.05, check range_f(0.0, 1.0);
         /// The marker is lost when this fraction of its particles are low. Default 0.9.

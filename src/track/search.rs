@@ -142,18 +142,19 @@ impl CameraTracker {
     fn spawn(&mut self, i: usize, blob: &Blob, last: Option<(Point, u64)>) {
         let frame = self.frame();
         let m = &mut self.markers[i];
-        m.radius_q8 = radius_of_area(blob.area).max(256);
+        m.measured(radius_of_area(blob.area).max(256));
         let spread = noise_mult(m.radius_q8 as f64 / 256.0 / 2.0);
+        let vel_noise = m.noise().1;
         let (vx, vy, vspread) = match last {
             Some((p, at)) if frame > at && frame - at <= VELOCITY_MEMORY_FRAMES => {
                 let gap = (frame - at) as i32;
                 (
                     (blob.cx - p.x).to_bits() / gap,
                     (blob.cy - p.y).to_bits() / gap,
-                    m.vel_mult,
+                    vel_noise,
                 )
             }
-            _ => (0, 0, m.vel_mult),
+            _ => (0, 0, vel_noise),
         };
         for pt in m.particles.iter_mut() {
             let [nx, ny, nvx, nvy] = noise4(&mut self.rng, spread, vspread);
@@ -280,6 +281,7 @@ impl CameraTracker {
         std::mem::swap(&mut x.weights, &mut y.weights);
         std::mem::swap(&mut x.state, &mut y.state);
         std::mem::swap(&mut x.radius_q8, &mut y.radius_q8);
+        std::mem::swap(&mut x.size_q8, &mut y.size_q8);
         std::mem::swap(&mut x.last_known, &mut y.last_known);
         // The followed colour is the ball's under that filter (their set colours are one).
         std::mem::swap(&mut x.model, &mut y.model);
