@@ -124,12 +124,12 @@ macro_rules! marker_params {
         /// fires on 7 % of the views (`room`, seed 1): each a recovery scan and a velocity
         /// reset. Measured with 7.0 (the zz scorer, seeds 1-6 of `crossing` and `dance` at
         /// 320x240): recoveries 4-5x fewer, lost, re-acquisition and 3D median better, and
-        /// 3 identity swaps in 12 runs against 15 unscaled; but 3 of those 3 are in runs that
-        /// had none, and at 640x480 seed 1 `crossing` lost 0.73 -> 0.91 % and `dance` got a
-        /// 3-frame wrong run. So it is not on by default yet. Without the same-colour
-        /// exception (or scaled by this frame's radius, which shrinks as a ball is hidden) it
-        /// swapped far more: the filter clung to a hidden ball's last sliver and then to the
-        /// sibling in front of it.
+        /// 3 identity swaps in 12 runs against 15 unscaled, but all 3 in runs that had none;
+        /// at 640x480 (seeds 1-3) `crossing` is about even but `dance` is worse (seed 3: 9
+        /// swaps against 5; seed 2: back after 25 frames against 8). So it is not on by
+        /// default yet. Without the same-colour exception (or scaled by this frame's radius,
+        /// which shrinks as a ball is hidden) it swapped far more: the filter clung to a
+        /// hidden ball's last sliver and then to the sibling in front of it.
         noise_radius_px: f64 = 0.0, check range_f(0.0, 1000.0);
         /// A particle whose likelihood is below this fraction of the peak counts as "low". Default 0.05.
         low_likelihood: f64 = 0.05, check range_f(0.0, 1.0);
