@@ -98,12 +98,25 @@ impl HumanRanges {
     }
 }
 
-/// A segment's length may differ from the model by this much plus
-/// [`LENGTH_TOLERANCE_REL`] of its length plus three σ of the stereo measurement: marker
-/// centres are not joint centres, and skin slides over the shoulder and elbow as they turn.
+/// A segment's length may differ from the model by this much for an adult (arms of
+/// [`REFERENCE_ARM_M`]) plus [`LENGTH_TOLERANCE_REL`] of its length plus [`STEREO_SIGMAS`]
+/// σ of the stereo measurement: marker centres are not joint centres, and skin slides over
+/// the shoulder and elbow as they turn. Both scale with the person, so the fixed part is
+/// scaled by [`BodyModel::scale`]: a child's forearm of 0.20 m would otherwise be allowed
+/// a quarter of its length, enough for the other hand's ball when the hands have crossed.
 pub const LENGTH_TOLERANCE_M: f64 = 0.035;
 /// See [`LENGTH_TOLERANCE_M`].
 pub const LENGTH_TOLERANCE_REL: f64 = 0.08;
+/// The arm (upper arm plus forearm, marker centre to centre) [`LENGTH_TOLERANCE_M`] is
+/// written for: an adult's, metres.
+pub const REFERENCE_ARM_M: f64 = 0.58;
+/// The smallest [`BodyModel::scale`]: the fixed part of the tolerance never goes under
+/// this share of [`LENGTH_TOLERANCE_M`] (1.75 cm, more than half a ball's radius: a ball
+/// partly hidden behind an arm moves its centroid that much, whoever wears it). On the
+/// rendered scenes a correctly tracked forearm is off its true length by 23-37 mm at the
+/// 99th percentile (640x480 and 320x240; child, adult and tall person alike); a child's
+/// forearm (scale 0.72) is allowed 4.1 cm plus the stereo σ.
+pub const MIN_TOLERANCE_SCALE: f64 = 0.5;
 
 /// Body checks allow this many σ of the points' stereo uncertainty on top of their own
 /// tolerance. With the uncertainty for 0.35 px of centroid noise (what the tracker does
@@ -152,7 +165,16 @@ impl BodyModel {
     /// How far segment `s`'s measured length may be from the model before the stereo
     /// uncertainty is added, metres.
     pub fn tolerance(&self, s: usize) -> f64 {
-        LENGTH_TOLERANCE_M + LENGTH_TOLERANCE_REL * self.lengths[s]
+        LENGTH_TOLERANCE_M * self.scale() + LENGTH_TOLERANCE_REL * self.lengths[s]
+    }
+
+    /// This person's size against an adult's: the mean of the two arms (upper arm plus
+    /// forearm) over [`REFERENCE_ARM_M`], at least [`MIN_TOLERANCE_SCALE`] and at most 1:
+    /// the measurement errors the fixed part covers hardly grow with the person (see
+    /// [`MIN_TOLERANCE_SCALE`]), so a larger body is not allowed more.
+    pub fn scale(&self) -> f64 {
+        let arms = self.lengths[1] + self.lengths[2] + self.lengths[3] + self.lengths[4];
+        (arms / 2.0 / REFERENCE_ARM_M).clamp(MIN_TOLERANCE_SCALE, 1.0)
     }
 
     /// `(measured - model) / allowed` for segment `s` between `a` and `b`: within ±1 is
@@ -348,13 +370,39 @@ mod tests {
         let r_along = m.residual(2, &elbow, &along);
         assert!(r_across > 1.0, "{r_across}");
         assert!(r_along < 1.0 && r_along > 0.3, "{r_along}");
-        // Exact points: the plain tolerance, 3.5 cm + 8 %.
+        // Exact points: the plain tolerance, 3.5 cm + 8 % for an adult.
         let ok = m.residual(
             2,
             &PointEstimate::exact(e),
             &PointEstimate::exact(e + DVec3::X * 0.3),
         );
         assert!(ok.abs() < 0.5, "{ok}");
+    }
+
+    #[test]
+    fn tolerance_scales_with_a_smaller_person() {
+        let adult = BodyModel::measure(&tpose());
+        assert!((adult.scale() - 1.0).abs() < 1e-12);
+        assert!((adult.tolerance(2) - (0.035 + 0.08 * 0.28)).abs() < 1e-12);
+        // A child (arms 0.22 + 0.20): the fixed part shrinks with the arms.
+        let child = BodyModel {
+            lengths: [0.30, 0.22, 0.20, 0.22, 0.20],
+        };
+        let want = 0.035 * 0.42 / REFERENCE_ARM_M + 0.08 * 0.20;
+        assert!(
+            (child.tolerance(2) - want).abs() < 1e-12,
+            "{}",
+            child.tolerance(2)
+        );
+        // A tall person gets no more than an adult; a tiny one no less than the floor.
+        let tall = BodyModel {
+            lengths: [0.46, 0.34, 0.31, 0.34, 0.31],
+        };
+        assert_eq!(tall.scale(), 1.0);
+        let tiny = BodyModel {
+            lengths: [0.2, 0.1, 0.1, 0.1, 0.1],
+        };
+        assert_eq!(tiny.scale(), MIN_TOLERANCE_SCALE);
     }
 
     #[test]
