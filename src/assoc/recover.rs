@@ -35,6 +35,9 @@ const PASSES: usize = 3;
 /// placed (it has just been lost: its prediction is fresh).
 const SINGLE_AGE_FRAMES: u64 = 3;
 
+/// Samples of a ray for its window in the other view ([`Assoc::ray_window`]).
+const RAY_SAMPLES: usize = 96;
+
 /// A pixel rectangle `[x0, y0, x1, y1]` (inclusive), or `None` for the whole frame.
 type Window = Option<[i32; 4]>;
 
@@ -61,18 +64,40 @@ fn union(a: Option<Window>, b: Window) -> Option<Window> {
     }
 }
 
-/// The window around the projections of `points` (with `radius_px` around each).
-fn window_of(cam: &Camera, points: &[(DVec3, f64)], w: u32, h: u32) -> Window {
+/// The overlap of two windows, `None` if they do not meet.
+fn intersect(a: Window, b: Window) -> Option<Window> {
+    match (a, b) {
+        (None, w) | (w, None) => Some(w),
+        (Some(a), Some(b)) => {
+            let c = [
+                a[0].max(b[0]),
+                a[1].max(b[1]),
+                a[2].min(b[2]),
+                a[3].min(b[3]),
+            ];
+            (c[0] <= c[2] && c[1] <= c[3]).then_some(Some(c))
+        }
+    }
+}
+
+/// The window around the projections of `points` (with `radius_px` around each); points
+/// behind the camera are left out, and with none in front it is the whole frame.
+fn window_of(
+    cam: &Camera,
+    points: impl IntoIterator<Item = (DVec3, f64)>,
+    w: u32,
+    h: u32,
+) -> Window {
     let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for &(p, r) in points {
-        let q = cam.project(p)?;
+    for (p, r) in points {
+        let Some(q) = cam.project(p) else { continue };
         let rp = cam.fx * r / cam.to_camera(p).z.max(0.1) + WINDOW_MARGIN_PX;
         x0 = x0.min(q.x - rp);
         y0 = y0.min(q.y - rp);
         x1 = x1.max(q.x + rp);
         y1 = y1.max(q.y + rp);
     }
-    if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
+    if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) || x0 > x1 {
         return None;
     }
     let clip = |v: f64, hi: u32| v.clamp(0.0, hi as f64 - 1.0) as i32;
@@ -112,41 +137,34 @@ impl Assoc {
                         Side::Left => left,
                         Side::Right => right,
                     };
-                    t.views()[i].position.and_then(|p| {
-                        let pts = self.ray_samples(i, camera(cal, side.other()), p, radius);
-                        if pts.is_empty() {
-                            None
-                        } else {
-                            window_of(cam, &pts, tw, th)
-                        }
-                    })
+                    let from = camera(cal, side.other());
+                    Some(
+                        t.views()[i]
+                            .position
+                            .and_then(|p| self.ray_window(i, from, p, cam, radius, (tw, th))),
+                    )
                 } else {
-                    let (shells, near) = self.constraints(i);
-                    match (near, shells.first()) {
-                        (Some(n), _) => window_of(cam, &[(n.point, n.tol + radius)], tw, th),
-                        (None, Some(s)) => {
-                            window_of(cam, &[(s.centre, s.radius + s.tol + radius)], tw, th)
-                        }
-                        (None, None) => None,
-                    }
-                    .and_then(|w| {
-                        // And around same-colour siblings tracked in both views, for an
-                        // exchange (see `exchange`).
-                        let mut acc: Window = Some(w);
-                        for j in 0..self.n {
-                            let wj = self.work[j];
-                            let sibling = j != i && self.group[j] == self.group[i];
-                            if !(sibling && wj.live[0] && wj.live[1]) {
-                                continue;
+                    self.predicted_window(i, cam, cal, radius, (tw, th))
+                        .map(|w| {
+                            // And around same-colour siblings tracked in both views, for
+                            // an exchange (see `exchange`).
+                            let mut acc = w;
+                            for j in 0..self.n {
+                                let wj = self.work[j];
+                                let sibling = j != i && self.group[j] == self.group[i];
+                                if !(sibling && wj.live[0] && wj.live[1]) || acc.is_none() {
+                                    continue;
+                                }
+                                if let Some(e) = wj.est.map(|e| e.x).or(self.memory[j].world) {
+                                    let around = window_of(cam, [(e, REACH_M + radius)], tw, th);
+                                    acc = union(Some(acc), around).flatten();
+                                }
                             }
-                            if let Some(e) = wj.est.map(|e| e.x).or(self.memory[j].world) {
-                                let around = window_of(cam, &[(e, REACH_M + radius)], tw, th);
-                                acc = union(Some(acc), around).flatten();
-                            }
-                        }
-                        acc
-                    })
+                            acc
+                        })
                 };
+                // `None`: no region can fit this marker in this view.
+                let Some(window) = window else { continue };
                 let p = &mut plan[side.index()];
                 p.0 |= bit;
                 p.1 = union(p.1, window);
@@ -155,33 +173,69 @@ impl Assoc {
         plan
     }
 
-    /// Points along the ray of marker `i`'s view at pixel `p` in `cam` where the body and
-    /// the prediction allow it (each within twice its tolerance), or the whole depth range
-    /// if nothing constrains it; each with `radius` for the window.
-    fn ray_samples(
+    /// The window in camera `to` for marker `i`, lost there and seen in camera `from` at
+    /// pixel `p`: around the part of that view's ray (its epipolar line in `to`) where the
+    /// body and the prediction allow the marker (each within twice its tolerance), or
+    /// around the whole ray over [`DEPTH_RANGE`] if they allow no part of it or nothing
+    /// constrains it (a pairing is still on that line), each point with `radius` + 5 cm.
+    /// The ray is sampled at [`RAY_SAMPLES`] steps of inverse depth, and the window holds
+    /// the samples next to the allowed ones too: the allowed part may end between two.
+    fn ray_window(
         &self,
         i: usize,
-        cam: &Camera,
+        from: &Camera,
         p: Point,
+        to: &Camera,
         radius: f64,
-    ) -> heapless::Vec<(DVec3, f64), 24> {
-        let (origin, dir) = ray(cam, p);
+        (w, h): (u32, u32),
+    ) -> Window {
+        let (origin, dir) = ray(from, p);
         let (shells, near) = self.constraints(i);
-        let mut out = heapless::Vec::new();
         let (t0, t1) = DEPTH_RANGE;
         let (i0, i1) = (1.0 / t0, 1.0 / t1);
-        for k in 0..24 {
-            let t = 1.0 / (i0 + (i1 - i0) * k as f64 / 23.0);
-            let x = origin + dir * t;
-            let ok = shells
+        let at = |k: usize| origin + dir / (i0 + (i1 - i0) * k as f64 / (RAY_SAMPLES - 1) as f64);
+        let mut ok = [false; RAY_SAMPLES];
+        for (k, ok) in ok.iter_mut().enumerate() {
+            let x = at(k);
+            *ok = shells
                 .iter()
                 .all(|s| (x.distance(s.centre) - s.radius).abs() <= 2.0 * s.tol)
                 && near.is_none_or(|n| x.distance(n.point) <= 2.0 * n.tol);
-            if ok {
-                let _ = out.push((x, radius + 0.05));
-            }
         }
-        out
+        let any = ok.contains(&true);
+        let kept = (0..RAY_SAMPLES).filter(|&k| {
+            !any || ok[k] || (k > 0 && ok[k - 1]) || (k + 1 < RAY_SAMPLES && ok[k + 1])
+        });
+        window_of(to, kept.map(|k| (at(k), radius + 0.05)), w, h)
+    }
+
+    /// The window in `cam` for marker `i`, lost in both views: where its segments to
+    /// accepted neighbours allow it (every shell's box, widened by the stereo uncertainty
+    /// its gate allows for), within its prediction's box when that overlaps them. `Some(None)`
+    /// (the whole frame) when nothing constrains it; `None` when the shells' boxes do not
+    /// meet (no region can fit it).
+    fn predicted_window(
+        &self,
+        i: usize,
+        cam: &Camera,
+        cal: &StereoCalibration,
+        radius: f64,
+        (w, h): (u32, u32),
+    ) -> Option<Window> {
+        let (shells, near) = self.constraints(i);
+        let mut hard: Option<Window> = Some(None);
+        for s in &shells {
+            let sigma = STEREO_SIGMAS * cal.uncertainty(s.centre, self.params.pixel_sigma).depth;
+            let b = window_of(cam, [(s.centre, s.radius + s.tol + sigma + radius)], w, h);
+            hard = hard.and_then(|h| intersect(h, b));
+        }
+        match near {
+            Some(n) => {
+                let b = window_of(cam, [(n.point, n.tol + radius)], w, h);
+                hard.and_then(|h| intersect(h, b)).or(hard)
+            }
+            None => hard,
+        }
     }
 
     /// Phase 3: finds lost views again.
