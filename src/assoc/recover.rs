@@ -8,8 +8,9 @@ use super::{camera, in_depth_range, ray, Assoc, Side, DEPTH_RANGE};
 use crate::body::{Near, PointEstimate, Shell, SEGMENTS, STEREO_SIGMAS};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
-use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN};
+use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN, MAX_WINDOWS};
 use crate::track::{floor_px, CameraTracker, Point, Q8};
+use heapless::Vec as HVec;
 
 /// A region's ball radius may be this factor off the marker's own (measured at the start):
 /// a region may be a partly hidden ball, or two touching ones.
@@ -51,16 +52,30 @@ struct Exchange {
     sibling_pairing: Pairing,
 }
 
-fn union(a: Option<Window>, b: Window) -> Option<Window> {
-    match (a, b) {
-        (None, w) => Some(w),
-        (Some(None), _) | (_, None) => Some(None),
-        (Some(Some(a)), Some(b)) => Some(Some([
-            a[0].min(b[0]),
-            a[1].min(b[1]),
-            a[2].max(b[2]),
-            a[3].max(b[3]),
-        ])),
+/// Where one view is scanned this frame: the whole frame, or windows, each with the
+/// colour groups it is for.
+#[derive(Clone, Default)]
+struct ViewPlan {
+    /// Every group wanted in this view.
+    bits: u16,
+    /// Some marker's search needs the whole frame.
+    whole: bool,
+    windows: HVec<(u16, [i32; 4]), MAX_WINDOWS>,
+}
+
+impl ViewPlan {
+    /// Adds a search for the groups `bits` within `window` (`None`: the whole frame).
+    fn add(&mut self, bits: u16, window: Window) {
+        self.bits |= bits;
+        match window {
+            Some(w) if !self.whole => {
+                if self.windows.push((bits, w)).is_err() {
+                    self.whole = true;
+                }
+            }
+            Some(_) => {}
+            None => self.whole = true,
+        }
     }
 }
 
@@ -111,8 +126,8 @@ impl Assoc {
         left: &CameraTracker,
         right: &CameraTracker,
         cal: &StereoCalibration,
-    ) -> [(u16, Option<Window>); 2] {
-        let mut plan: [(u16, Option<Window>); 2] = [(0, None), (0, None)];
+    ) -> [ViewPlan; 2] {
+        let mut plan: [ViewPlan; 2] = Default::default();
         for i in 0..self.n {
             let w = self.work[i];
             let live = w.live;
@@ -145,29 +160,26 @@ impl Assoc {
                     )
                 } else {
                     self.predicted_window(i, cam, cal, radius, (tw, th))
-                        .map(|w| {
-                            // And around same-colour siblings tracked in both views, for
-                            // an exchange (see `exchange`).
-                            let mut acc = w;
-                            for j in 0..self.n {
-                                let wj = self.work[j];
-                                let sibling = j != i && self.group[j] == self.group[i];
-                                if !(sibling && wj.live[0] && wj.live[1]) || acc.is_none() {
-                                    continue;
-                                }
-                                if let Some(e) = wj.est.map(|e| e.x).or(self.memory[j].world) {
-                                    let around = window_of(cam, [(e, REACH_M + radius)], tw, th);
-                                    acc = union(Some(acc), around).flatten();
-                                }
-                            }
-                            acc
-                        })
                 };
                 // `None`: no region can fit this marker in this view.
                 let Some(window) = window else { continue };
                 let p = &mut plan[side.index()];
-                p.0 |= bit;
-                p.1 = union(p.1, window);
+                p.add(bit, window);
+                if live[side.other().index()] || window.is_none() {
+                    continue;
+                }
+                // And around same-colour siblings tracked in both views, for an exchange
+                // (see `exchange`).
+                for j in 0..self.n {
+                    let wj = self.work[j];
+                    let sibling = j != i && self.group[j] == self.group[i];
+                    if !(sibling && wj.live[0] && wj.live[1]) {
+                        continue;
+                    }
+                    if let Some(e) = wj.est.map(|e| e.x).or(self.memory[j].world) {
+                        p.add(bit, window_of(cam, [(e, REACH_M + radius)], tw, th));
+                    }
+                }
             }
         }
         plan
@@ -248,23 +260,27 @@ impl Assoc {
         cal: &StereoCalibration,
     ) {
         let plan = self.search_plan(left, right, cal);
-        if plan[0].0 == 0 && plan[1].0 == 0 {
+        if plan[0].bits == 0 && plan[1].bits == 0 {
             return;
         }
         let mut scanned = [false; 2];
-        if let Some(f) = lf {
-            if plan[0].0 != 0 {
-                left.scan(f, plan[0].0, plan[0].1.flatten());
-                scanned[0] = true;
-                self.scans += u64::from(plan[0].1.flatten().is_none());
+        for (k, (t, f)) in [(&mut *left, lf), (&mut *right, rf)]
+            .into_iter()
+            .enumerate()
+        {
+            let (Some(f), p) = (f, &plan[k]) else {
+                continue;
+            };
+            if p.bits == 0 {
+                continue;
             }
-        }
-        if let Some(f) = rf {
-            if plan[1].0 != 0 {
-                right.scan(f, plan[1].0, plan[1].1.flatten());
-                scanned[1] = true;
-                self.scans += u64::from(plan[1].1.flatten().is_none());
+            if p.whole {
+                t.scan(f, p.bits, None);
+                self.scans += 1;
+            } else {
+                t.scan_windows(f, &p.windows);
             }
+            scanned[k] = true;
         }
         for _ in 0..PASSES {
             let mut progress = false;

@@ -167,6 +167,24 @@ pub(super) fn radius_of_area(area: u32) -> i32 {
     ((area as u64 * 65536 * 113 / 355).isqrt()) as i32
 }
 
+/// `⌊√v⌋`, exactly `v.isqrt()` (whose bit-by-bit loop costs ~100 instructions: it is
+/// called for every pixel on a mean-shift kernel's edge): the float root is within one of
+/// it for `v < 2⁵²` (every value here is a squared Q8 distance in a window, under 2³²),
+/// and the two integer steps make it exact, on every CPU.
+#[inline]
+fn isqrt(v: u64) -> u64 {
+    if v >= 1 << 52 {
+        return v.isqrt();
+    }
+    let mut r = (v as f64).sqrt() as u64;
+    if r * r > v {
+        r -= 1;
+    } else if (r + 1) * (r + 1) <= v {
+        r += 1;
+    }
+    r
+}
+
 /// Rounded integer division for a positive divisor.
 #[inline]
 fn div_round(a: i64, b: i64) -> i64 {
@@ -266,7 +284,7 @@ fn refine<T: AsRef<[u8]>>(
         let row = frame.row(y as u32);
         let dy = y - wy;
         // The window's chord on this row.
-        let half = ((rw * rw - dy * dy) as u32).isqrt() as i32;
+        let half = isqrt((rw * rw - dy * dy) as u64) as i32;
         let x0 = (wx - half).max(0);
         let x1 = (wx + half).min(frame.width() as i32 - 1);
         for x in x0..=x1 {
@@ -351,8 +369,13 @@ fn refine<T: AsRef<[u8]>>(
         let Some((next, w)) = shift(&grid, window, Some((centre, kernel))) else {
             break;
         };
+        // A step that stays put repeats itself: the rest would change nothing.
+        let still = next == centre;
         centre = next;
         held = w;
+        if still {
+            break;
+        }
     }
     if held * 10 < disk_w * 4 {
         centre = Point::from_px(cx, cy);
@@ -363,6 +386,9 @@ fn refine<T: AsRef<[u8]>>(
             let Some((next, _)) = shift(&grid, window, Some((centre, kernel))) else {
                 break;
             };
+            if next == centre {
+                break;
+            }
             centre = next;
         }
     }
@@ -403,10 +429,16 @@ fn refine<T: AsRef<[u8]>>(
     let inner = (m.radius_q8 as i64 - 128).max(128);
     let sampling = m.follow.enabled();
     let (mut area, mut disk_px, mut disk_members) = (0u32, 0u32, 0u32);
-    for y in y0..=y1 {
+    // Only pixels within `reach` (or `inner`) of the centre count: its bounding box, a pixel
+    // wider each side (`>> 8` rounds down).
+    let bound = reach.max(inner) as i32;
+    let (cxq, cyq) = (centre.x.to_bits(), centre.y.to_bits());
+    let (bx0, bx1) = (xa.max((cxq - bound) >> 8), xb.min(((cxq + bound) >> 8) + 1));
+    let (by0, by1) = (y0.max((cyq - bound) >> 8), y1.min(((cyq + bound) >> 8) + 1));
+    for y in by0..=by1 {
         let g = (y - oy) as usize * SIDE;
         let row = frame.row(y as u32);
-        for x in xa..=xb {
+        for x in bx0..=bx1 {
             let w = grid[g + (x - ox) as usize];
             if w == OUTSIDE {
                 continue;
@@ -688,31 +720,56 @@ fn shift(grid: &[u16], window: [i32; 6], kernel: Option<(Point, i32)>) -> Option
         (y0, y1) = (y0.max(cy - reach), y1.min(cy + reach + 1));
     }
     let (mut sw, mut sx, mut sy) = (0i64, 0i64, 0i64);
-    for y in y0..=y1 {
-        let g = (y - oy) as usize * SIDE;
-        for x in xa..=xb {
-            let w = grid[g + (x - ox) as usize];
-            if w == 0 || w == OUTSIDE {
-                continue;
+    let mut add = |w: i64, x: i32, y: i32| {
+        sw += w;
+        sx += w * x as i64;
+        sy += w * y as i64;
+    };
+    match kernel {
+        None => {
+            for y in y0..=y1 {
+                let g = (y - oy) as usize * SIDE;
+                for x in xa..=xb {
+                    let w = grid[g + (x - ox) as usize];
+                    if w != 0 && w != OUTSIDE {
+                        add(w as i64, x, y);
+                    }
+                }
             }
-            let w = w as i64;
-            let w = match kernel {
-                None => w,
-                Some((c, k)) => {
-                    let d = c.dist2_px(x, y);
-                    let (lo, hi) = ((k - 128) as i64, (k + 128) as i64);
+        }
+        Some((c, k)) => {
+            let (lo, hi) = ((k - 128) as i64, (k + 128) as i64);
+            let (cx, cy) = (c.x.to_bits() as i64, c.y.to_bits() as i64);
+            for y in y0..=y1 {
+                // Squared distances in Q8², as `Point::dist2_px`.
+                let dy = (y as i64) * 256 - cy;
+                let rest = hi * hi - dy * dy;
+                if rest <= 0 {
+                    continue; // the whole row is outside the kernel
+                }
+                // The row's chord of the kernel, a pixel wider each side (the test below
+                // is the exact one).
+                let half = isqrt(rest as u64) as i64 + 1;
+                let xl = xa.max(((cx - half) >> 8) as i32);
+                let xr = xb.min(((cx + half) >> 8) as i32 + 1);
+                let g = (y - oy) as usize * SIDE;
+                for x in xl..=xr {
+                    let w = grid[g + (x - ox) as usize];
+                    if w == 0 || w == OUTSIDE {
+                        continue;
+                    }
+                    let dx = (x as i64) * 256 - cx;
+                    let d = dx * dx + dy * dy;
+                    let w = w as i64;
                     if d >= hi * hi {
                         continue;
                     } else if d > lo * lo {
-                        w * (hi - (d as u64).isqrt() as i64) / 256
+                        add(w * (hi - isqrt(d as u64) as i64) / 256, x, y);
                     } else {
-                        w
+                        add(w, x, y);
                     }
                 }
-            };
-            sw += w;
-            sx += w * x as i64;
-            sy += w * y as i64;
+            }
         }
     }
     (sw > 0).then(|| {
@@ -743,4 +800,25 @@ fn resample(m: &mut MarkerTrack, sum: u64, rng: &mut Pcg32) {
         t += step;
     }
     std::mem::swap(&mut m.particles, &mut m.next);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::isqrt;
+
+    #[test]
+    fn isqrt_is_the_integer_root() {
+        for v in 0..1u64 << 16 {
+            assert_eq!(isqrt(v), v.isqrt(), "{v}");
+        }
+        // Around every square up to 2^26 squared, where a float root is most likely off.
+        for r in (0..1u64 << 26).step_by(9973).chain((1 << 26) - 3..1 << 26) {
+            for v in [r * r, (r * r).saturating_sub(1), r * r + 1] {
+                assert_eq!(isqrt(v), v.isqrt(), "{v}");
+            }
+        }
+        for v in [(1 << 52) - 1, 1 << 52, u64::MAX] {
+            assert_eq!(isqrt(v), v.isqrt(), "{v}");
+        }
+    }
 }

@@ -19,6 +19,9 @@ use crate::frame::YuyvFrame;
 /// Most regions kept per colour group per scan (the largest are kept).
 pub const MAX_BLOBS: usize = 32;
 
+/// Most separate windows of one [`RegionScanner::scan_windows`] call (more are joined).
+pub const MAX_WINDOWS: usize = 16;
+
 /// Most colour groups one scan pass can search at once (bits of the mask).
 pub const MAX_GROUPS_PER_SCAN: usize = RegionTable::MAX_GROUPS;
 
@@ -160,6 +163,70 @@ impl RegionScanner {
         for o in out.iter_mut() {
             o.clear();
         }
+        self.add_window(frame, table, (wanted, reach), min_area, out, window);
+    }
+
+    /// [`RegionScanner::scan_window`] within each of `windows` (`(wanted, [x0, y0, x1,
+    /// y1])`, pixels, inclusive): group `g`'s blobs are those of every window whose
+    /// `wanted` has bit `g`, largest first. Windows that share a scan cell or touch are
+    /// scanned as one (their bounding box, for both windows' groups), so no region is
+    /// counted twice; a region that leaves its window is its part inside, as in
+    /// `scan_window`. The cost is that of the windows' cells, not of their bounding box.
+    pub fn scan_windows<T: AsRef<[u8]>>(
+        &mut self,
+        frame: &YuyvFrame<T>,
+        table: &RegionTable,
+        reach: u16,
+        min_area: &[u32],
+        out: &mut [Blobs],
+        windows: &[(u16, [i32; 4])],
+    ) {
+        for o in out.iter_mut() {
+            o.clear();
+        }
+        let mut joined: HVec<(u16, [i32; 4]), MAX_WINDOWS> = HVec::new();
+        for &(bits, w) in windows {
+            if joined.push((bits, w)).is_err() {
+                // Full: the rest joins the last one (a larger window, never a lost one).
+                let last = joined.len() - 1;
+                joined[last] = (joined[last].0 | bits, bounding(joined[last].1, w));
+            }
+        }
+        // Join until no two windows come within a cell of each other: each join shrinks the
+        // list, so this ends.
+        let gap = 2 * self.step as i32;
+        'join: loop {
+            for a in 0..joined.len() {
+                for b in a + 1..joined.len() {
+                    let (p, q) = (joined[a].1, joined[b].1);
+                    let apart = p[0] > q[2] + gap
+                        || q[0] > p[2] + gap
+                        || p[1] > q[3] + gap
+                        || q[1] > p[3] + gap;
+                    if !apart {
+                        let (bits, w) = joined.swap_remove(b);
+                        joined[a] = (joined[a].0 | bits, bounding(joined[a].1, w));
+                        continue 'join;
+                    }
+                }
+            }
+            break;
+        }
+        for &(bits, w) in &joined {
+            self.add_window(frame, table, (bits, reach), min_area, out, Some(w));
+        }
+    }
+
+    /// The scan of one window, adding its blobs to `out`.
+    fn add_window<T: AsRef<[u8]>>(
+        &mut self,
+        frame: &YuyvFrame<T>,
+        table: &RegionTable,
+        (wanted, reach): (u16, u16),
+        min_area: &[u32],
+        out: &mut [Blobs],
+        window: Option<[i32; 4]>,
+    ) {
         if wanted == 0 {
             return;
         }
@@ -341,6 +408,16 @@ impl RegionScanner {
     }
 }
 
+/// The bounding box of two pixel rectangles `[x0, y0, x1, y1]`.
+fn bounding(a: [i32; 4], b: [i32; 4]) -> [i32; 4] {
+    [
+        a[0].min(b[0]),
+        a[1].min(b[1]),
+        a[2].max(b[2]),
+        a[3].max(b[3]),
+    ]
+}
+
 /// Keeps `out` sorted by area, largest first, dropping the smallest when full.
 fn insert_by_area(out: &mut Blobs, blob: Blob) {
     let pos = out
@@ -433,6 +510,56 @@ mod tests {
         assert!(!blob(200, 40, 10).is_marker_like()); // a strip
         assert!(!blob(100, 20, 20).is_marker_like()); // a ring's worth
         assert!(blob(8, 4, 2).is_marker_like()); // too small to judge
+    }
+
+    #[test]
+    fn separate_windows_scan_only_their_cells_and_touching_ones_count_once() {
+        let (buf, w, h) = picture(&[
+            "................",
+            ".rr..........rr.",
+            ".rr..........rr.",
+            "................",
+            "......rrrr......",
+            "......rrrr......",
+            "................",
+            "................",
+        ]);
+        let f = YuyvFrame::new_checked(&buf[..], w, h).unwrap();
+        let red = ColorModel::new([220, 30, 40], W, 24);
+        let table = RegionTable::new(&[(&red, red.d2_within_sigmas(2.5))]);
+        let mut s = RegionScanner::new(w, h, 1);
+        let mut out = [Blobs::new()];
+        // Two windows around the top corners: the region between them is not scanned.
+        s.scan_windows(
+            &f,
+            &table,
+            0,
+            &[1],
+            &mut out,
+            &[(1, [0, 0, 7, 3]), (1, [24, 0, 31, 3])],
+        );
+        let xs: Vec<i32> = out[0].iter().map(|b| b.min_x).collect();
+        assert_eq!(out[0].len(), 2, "{:?}", out[0]);
+        assert!(xs.contains(&2) && xs.contains(&26), "{xs:?}");
+        assert!(out[0].iter().all(|b| b.area == 8));
+        // Overlapping windows over the middle region are scanned as one: it is found once,
+        // whole.
+        s.scan_windows(
+            &f,
+            &table,
+            0,
+            &[1],
+            &mut out,
+            &[(1, [8, 3, 17, 6]), (1, [14, 3, 24, 6])],
+        );
+        assert_eq!(out[0].len(), 1, "{:?}", out[0]);
+        assert_eq!(
+            (out[0][0].area, out[0][0].min_x, out[0][0].max_x),
+            (16, 12, 19)
+        );
+        // A window for no group finds nothing, and clears the last scan's regions.
+        s.scan_windows(&f, &table, 0, &[1], &mut out, &[(0, [0, 0, 31, 7])]);
+        assert!(out[0].is_empty());
     }
 
     #[test]

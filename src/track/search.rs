@@ -202,6 +202,28 @@ impl CameraTracker {
         );
     }
 
+    /// Scans `frame` within each of `windows` (`(wanted, [x0, y0, x1, y1])`: group bits
+    /// and an inclusive pixel rectangle), at the cost of their cells: group `g`'s regions
+    /// are those of every window that wants it ([`RegionScanner::scan_windows`]: windows
+    /// that touch are scanned as one). The regions are then in [`CameraTracker::blobs`].
+    ///
+    /// [`RegionScanner::scan_windows`]: super::region::RegionScanner::scan_windows
+    pub fn scan_windows<T: AsRef<[u8]>>(
+        &mut self,
+        frame: &YuyvFrame<T>,
+        windows: &[(u16, [i32; 4])],
+    ) {
+        let reach = self.reach_groups();
+        self.scanner.scan_windows(
+            frame,
+            &self.table,
+            reach,
+            &self.min_area,
+            &mut self.blobs,
+            windows,
+        );
+    }
+
     /// Group `g`'s regions from the last scan, largest first (empty if it was not scanned).
     pub fn blobs(&self, g: usize) -> &[Blob] {
         self.blobs.get(g).map_or(&[], |b| b.as_slice())
