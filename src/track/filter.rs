@@ -523,9 +523,20 @@ fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point
     let score = |c: Point| -> (i64, u8, u8) {
         let (cx, cy) = c.pixel();
         let (mut inside, mut n_in, mut ring, mut n_ring) = (0i64, 0i64, 0i64, 0i64);
+        let (qx, qy) = (c.x.to_bits() as i64, c.y.to_bits() as i64);
         for y in (cy - reach).max(y0)..=(cy + reach).min(y1) {
+            // Only the row's chord of the ring's outer circle can count (a pixel wider
+            // each side; the tests below are the exact ones).
+            let dy = (y as i64) * 256 - qy;
+            let rest = ring_hi * ring_hi - dy * dy;
+            if rest < 0 {
+                continue;
+            }
+            let half = isqrt(rest as u64) as i64 + 1;
+            let xl = (cx - reach).max(xa).max(((qx - half) >> 8) as i32);
+            let xr = (cx + reach).min(xb).min(((qx + half) >> 8) as i32 + 1);
             let g = (y - oy) as usize * SIDE;
-            for x in (cx - reach).max(xa)..=(cx + reach).min(xb) {
+            for x in xl..=xr {
                 let w = grid[g + (x - ox) as usize];
                 if w == OUTSIDE {
                     continue;
