@@ -9,12 +9,12 @@ use crate::body::{Near, PointEstimate, Shell, SEGMENTS, STEREO_SIGMAS};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
 use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN, MAX_WINDOWS};
-use crate::track::{floor_px, CameraTracker, Point, Q8};
+use crate::track::{floor_px, CameraTracker, Point};
 use heapless::Vec as HVec;
 
 /// A region's ball radius may be this factor off the marker's own (measured at the start):
 /// a region may be a partly hidden ball, or two touching ones.
-const RADIUS_FACTOR: f64 = 2.0;
+pub(super) const RADIUS_FACTOR: f64 = 2.0;
 
 /// Margin added around a predicted search window, pixels.
 const WINDOW_MARGIN_PX: f64 = 8.0;
@@ -153,11 +153,18 @@ impl Assoc {
                         Side::Right => right,
                     };
                     let from = camera(cal, side.other());
-                    Some(
-                        t.views()[i]
-                            .position
-                            .and_then(|p| self.ray_window(i, from, p, cam, radius, (tw, th))),
-                    )
+                    let at = t.views()[i].position;
+                    // And where the body allows a same-colour marker `i` met along the
+                    // ray: the ball may be that one's (see `resolve_parted`).
+                    if let Some(q) = at {
+                        for k in 0..self.n {
+                            if k != i && self.group[k] == self.group[i] && self.met_recently(i, k) {
+                                let wk = self.ray_window(k, from, q, cam, radius, (tw, th));
+                                plan[side.index()].add(bit, wk);
+                            }
+                        }
+                    }
+                    Some(at.and_then(|q| self.ray_window(i, from, q, cam, radius, (tw, th))))
                 } else {
                     self.predicted_window(i, cam, cal, radius, (tw, th))
                 };
@@ -282,6 +289,7 @@ impl Assoc {
             }
             scanned[k] = true;
         }
+        self.resolve_parted(left, right, lf, rf, scanned, cal);
         for _ in 0..PASSES {
             let mut progress = false;
             for i in 0..self.n {
@@ -620,7 +628,7 @@ impl Assoc {
     }
 
     /// Whether region `b` of group `g` in `side` holds another live marker's view.
-    fn claimed(&self, i: usize, side: Side, t: &CameraTracker, b: &Blob) -> bool {
+    pub(super) fn claimed(&self, i: usize, side: Side, t: &CameraTracker, b: &Blob) -> bool {
         self.claimant(i, side, t, b).is_some()
     }
 
@@ -653,14 +661,7 @@ impl Assoc {
             }
             cost += (k.ln() / RADIUS_FACTOR.ln()).powi(2);
         }
-        // A ball of the marker's colour that stood still in the room at the start is not
-        // the marker (it was there while the marker was elsewhere).
-        let g = self.group[i];
-        if self
-            .distractors
-            .iter()
-            .any(|&(dg, x)| dg == g && x.distance(p.world) <= DISTRACTOR_M + p.point.sigma_depth)
-        {
+        if self.on_known_distractor(i, p) {
             return None;
         }
         // Out of reach of where it was last seen (whatever its velocity was).
@@ -687,6 +688,15 @@ impl Assoc {
         Some(cost)
     }
 
+    /// Whether pairing `p` is a ball of marker `i`'s colour that stood still in the room at
+    /// the start: not the marker (it was there while the marker was elsewhere).
+    pub(super) fn on_known_distractor(&self, i: usize, p: &Pairing) -> bool {
+        let g = self.group[i];
+        self.distractors
+            .iter()
+            .any(|&(dg, x)| dg == g && x.distance(p.world) <= DISTRACTOR_M + p.point.sigma_depth)
+    }
+
     /// Marker `i` is seen in `anchor` only: its region in the other view, along the
     /// anchor's epipolar line.
     fn recover_view(
@@ -703,17 +713,8 @@ impl Assoc {
             Side::Right => (right, left),
         };
         let pa = ta.views()[i].position?;
-        let ra = ta.views()[i].radius.max(Q8::ONE);
         // The anchor's view as a region of its own radius at its centre.
-        let a = Blob {
-            area: (ra.to_num::<f64>().powi(2) * std::f64::consts::PI) as u32,
-            cx: pa.x,
-            cy: pa.y,
-            min_x: floor_px(pa.x - ra),
-            min_y: floor_px(pa.y - ra),
-            max_x: floor_px(pa.x + ra),
-            max_y: floor_px(pa.y + ra),
-        };
+        let a = super::parted::view_blob(ta, i)?;
         let mut best: Option<(f64, Blob, Pairing)> = None;
         for b in tl.blobs(g) {
             if !b.is_marker_like() || self.claimed(i, anchor.other(), tl, b) {
