@@ -8,8 +8,9 @@ use super::{camera, in_depth_range, ray, Assoc, Side, DEPTH_RANGE};
 use crate::body::{Near, PointEstimate, Shell, SEGMENTS, STEREO_SIGMAS};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
-use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN};
+use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN, MAX_WINDOWS};
 use crate::track::{floor_px, CameraTracker, Point};
+use heapless::Vec as HVec;
 
 /// A region's ball radius may be this factor off the marker's own (measured at the start):
 /// a region may be a partly hidden ball, or two touching ones.
@@ -35,6 +36,9 @@ const PASSES: usize = 3;
 /// placed (it has just been lost: its prediction is fresh).
 const SINGLE_AGE_FRAMES: u64 = 3;
 
+/// Samples of a ray for its window in the other view ([`Assoc::ray_window`]).
+const RAY_SAMPLES: usize = 96;
+
 /// A pixel rectangle `[x0, y0, x1, y1]` (inclusive), or `None` for the whole frame.
 type Window = Option<[i32; 4]>;
 
@@ -48,31 +52,67 @@ struct Exchange {
     sibling_pairing: Pairing,
 }
 
-fn union(a: Option<Window>, b: Window) -> Option<Window> {
-    match (a, b) {
-        (None, w) => Some(w),
-        (Some(None), _) | (_, None) => Some(None),
-        (Some(Some(a)), Some(b)) => Some(Some([
-            a[0].min(b[0]),
-            a[1].min(b[1]),
-            a[2].max(b[2]),
-            a[3].max(b[3]),
-        ])),
+/// Where one view is scanned this frame: the whole frame, or windows, each with the
+/// colour groups it is for.
+#[derive(Clone, Default)]
+struct ViewPlan {
+    /// Every group wanted in this view.
+    bits: u16,
+    /// Some marker's search needs the whole frame.
+    whole: bool,
+    windows: HVec<(u16, [i32; 4]), MAX_WINDOWS>,
+}
+
+impl ViewPlan {
+    /// Adds a search for the groups `bits` within `window` (`None`: the whole frame).
+    fn add(&mut self, bits: u16, window: Window) {
+        self.bits |= bits;
+        match window {
+            Some(w) if !self.whole => {
+                if self.windows.push((bits, w)).is_err() {
+                    self.whole = true;
+                }
+            }
+            Some(_) => {}
+            None => self.whole = true,
+        }
     }
 }
 
-/// The window around the projections of `points` (with `radius_px` around each).
-fn window_of(cam: &Camera, points: &[(DVec3, f64)], w: u32, h: u32) -> Window {
+/// The overlap of two windows, `None` if they do not meet.
+fn intersect(a: Window, b: Window) -> Option<Window> {
+    match (a, b) {
+        (None, w) | (w, None) => Some(w),
+        (Some(a), Some(b)) => {
+            let c = [
+                a[0].max(b[0]),
+                a[1].max(b[1]),
+                a[2].min(b[2]),
+                a[3].min(b[3]),
+            ];
+            (c[0] <= c[2] && c[1] <= c[3]).then_some(Some(c))
+        }
+    }
+}
+
+/// The window around the projections of `points` (with `radius_px` around each); points
+/// behind the camera are left out, and with none in front it is the whole frame.
+fn window_of(
+    cam: &Camera,
+    points: impl IntoIterator<Item = (DVec3, f64)>,
+    w: u32,
+    h: u32,
+) -> Window {
     let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for &(p, r) in points {
-        let q = cam.project(p)?;
+    for (p, r) in points {
+        let Some(q) = cam.project(p) else { continue };
         let rp = cam.fx * r / cam.to_camera(p).z.max(0.1) + WINDOW_MARGIN_PX;
         x0 = x0.min(q.x - rp);
         y0 = y0.min(q.y - rp);
         x1 = x1.max(q.x + rp);
         y1 = y1.max(q.y + rp);
     }
-    if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
+    if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) || x0 > x1 {
         return None;
     }
     let clip = |v: f64, hi: u32| v.clamp(0.0, hi as f64 - 1.0) as i32;
@@ -86,8 +126,8 @@ impl Assoc {
         left: &CameraTracker,
         right: &CameraTracker,
         cal: &StereoCalibration,
-    ) -> [(u16, Option<Window>); 2] {
-        let mut plan: [(u16, Option<Window>); 2] = [(0, None), (0, None)];
+    ) -> [ViewPlan; 2] {
+        let mut plan: [ViewPlan; 2] = Default::default();
         for i in 0..self.n {
             let w = self.work[i];
             let live = w.live;
@@ -112,87 +152,109 @@ impl Assoc {
                         Side::Left => left,
                         Side::Right => right,
                     };
-                    t.views()[i].position.and_then(|p| {
-                        let other = camera(cal, side.other());
-                        let mut acc: Option<Window> = None;
-                        // Where the body allows `i` along the ray, and where it allows a
-                        // same-colour marker `i` met: the ball may be that one's (see
-                        // `resolve_parted`).
+                    let from = camera(cal, side.other());
+                    let at = t.views()[i].position;
+                    // And where the body allows a same-colour marker `i` met along the
+                    // ray: the ball may be that one's (see `resolve_parted`).
+                    if let Some(q) = at {
                         for k in 0..self.n {
-                            if k != i
-                                && !(self.group[k] == self.group[i] && self.met_recently(i, k))
-                            {
-                                continue;
-                            }
-                            let pts = self.ray_samples(k, other, p, radius);
-                            if !pts.is_empty() {
-                                acc = union(acc, window_of(cam, &pts, tw, th));
+                            if k != i && self.group[k] == self.group[i] && self.met_recently(i, k) {
+                                let wk = self.ray_window(k, from, q, cam, radius, (tw, th));
+                                plan[side.index()].add(bit, wk);
                             }
                         }
-                        acc.flatten()
-                    })
-                } else {
-                    let (shells, near) = self.constraints(i);
-                    match (near, shells.first()) {
-                        (Some(n), _) => window_of(cam, &[(n.point, n.tol + radius)], tw, th),
-                        (None, Some(s)) => {
-                            window_of(cam, &[(s.centre, s.radius + s.tol + radius)], tw, th)
-                        }
-                        (None, None) => None,
                     }
-                    .and_then(|w| {
-                        // And around same-colour siblings tracked in both views, for an
-                        // exchange (see `exchange`).
-                        let mut acc: Window = Some(w);
-                        for j in 0..self.n {
-                            let wj = self.work[j];
-                            let sibling = j != i && self.group[j] == self.group[i];
-                            if !(sibling && wj.live[0] && wj.live[1]) {
-                                continue;
-                            }
-                            if let Some(e) = wj.est.map(|e| e.x).or(self.memory[j].world) {
-                                let around = window_of(cam, &[(e, REACH_M + radius)], tw, th);
-                                acc = union(Some(acc), around).flatten();
-                            }
-                        }
-                        acc
-                    })
+                    Some(at.and_then(|q| self.ray_window(i, from, q, cam, radius, (tw, th))))
+                } else {
+                    self.predicted_window(i, cam, cal, radius, (tw, th))
                 };
+                // `None`: no region can fit this marker in this view.
+                let Some(window) = window else { continue };
                 let p = &mut plan[side.index()];
-                p.0 |= bit;
-                p.1 = union(p.1, window);
+                p.add(bit, window);
+                if live[side.other().index()] || window.is_none() {
+                    continue;
+                }
+                // And around same-colour siblings tracked in both views, for an exchange
+                // (see `exchange`).
+                for j in 0..self.n {
+                    let wj = self.work[j];
+                    let sibling = j != i && self.group[j] == self.group[i];
+                    if !(sibling && wj.live[0] && wj.live[1]) {
+                        continue;
+                    }
+                    if let Some(e) = wj.est.map(|e| e.x).or(self.memory[j].world) {
+                        p.add(bit, window_of(cam, [(e, REACH_M + radius)], tw, th));
+                    }
+                }
             }
         }
         plan
     }
 
-    /// Points along the ray of a view at pixel `p` in `cam` where marker `i`'s body and
-    /// prediction allow it (each within twice its tolerance), or the whole depth range if
-    /// nothing constrains it; each with `radius` for the window.
-    fn ray_samples(
+    /// The window in camera `to` for marker `i`, lost there and seen in camera `from` at
+    /// pixel `p`: around the part of that view's ray (its epipolar line in `to`) where the
+    /// body and the prediction allow the marker (each within twice its tolerance), or
+    /// around the whole ray over [`DEPTH_RANGE`] if they allow no part of it or nothing
+    /// constrains it (a pairing is still on that line), each point with `radius` + 5 cm.
+    /// The ray is sampled at [`RAY_SAMPLES`] steps of inverse depth, and the window holds
+    /// the samples next to the allowed ones too: the allowed part may end between two.
+    fn ray_window(
         &self,
         i: usize,
-        cam: &Camera,
+        from: &Camera,
         p: Point,
+        to: &Camera,
         radius: f64,
-    ) -> heapless::Vec<(DVec3, f64), 24> {
-        let (origin, dir) = ray(cam, p);
+        (w, h): (u32, u32),
+    ) -> Window {
+        let (origin, dir) = ray(from, p);
         let (shells, near) = self.constraints(i);
-        let mut out = heapless::Vec::new();
         let (t0, t1) = DEPTH_RANGE;
         let (i0, i1) = (1.0 / t0, 1.0 / t1);
-        for k in 0..24 {
-            let t = 1.0 / (i0 + (i1 - i0) * k as f64 / 23.0);
-            let x = origin + dir * t;
-            let ok = shells
+        let at = |k: usize| origin + dir / (i0 + (i1 - i0) * k as f64 / (RAY_SAMPLES - 1) as f64);
+        let mut ok = [false; RAY_SAMPLES];
+        for (k, ok) in ok.iter_mut().enumerate() {
+            let x = at(k);
+            *ok = shells
                 .iter()
                 .all(|s| (x.distance(s.centre) - s.radius).abs() <= 2.0 * s.tol)
                 && near.is_none_or(|n| x.distance(n.point) <= 2.0 * n.tol);
-            if ok {
-                let _ = out.push((x, radius + 0.05));
-            }
         }
-        out
+        let any = ok.contains(&true);
+        let kept = (0..RAY_SAMPLES).filter(|&k| {
+            !any || ok[k] || (k > 0 && ok[k - 1]) || (k + 1 < RAY_SAMPLES && ok[k + 1])
+        });
+        window_of(to, kept.map(|k| (at(k), radius + 0.05)), w, h)
+    }
+
+    /// The window in `cam` for marker `i`, lost in both views: where its segments to
+    /// accepted neighbours allow it (every shell's box, widened by the stereo uncertainty
+    /// its gate allows for), within its prediction's box when that overlaps them. `Some(None)`
+    /// (the whole frame) when nothing constrains it; `None` when the shells' boxes do not
+    /// meet (no region can fit it).
+    fn predicted_window(
+        &self,
+        i: usize,
+        cam: &Camera,
+        cal: &StereoCalibration,
+        radius: f64,
+        (w, h): (u32, u32),
+    ) -> Option<Window> {
+        let (shells, near) = self.constraints(i);
+        let mut hard: Option<Window> = Some(None);
+        for s in &shells {
+            let sigma = STEREO_SIGMAS * cal.uncertainty(s.centre, self.params.pixel_sigma).depth;
+            let b = window_of(cam, [(s.centre, s.radius + s.tol + sigma + radius)], w, h);
+            hard = hard.and_then(|h| intersect(h, b));
+        }
+        match near {
+            Some(n) => {
+                let b = window_of(cam, [(n.point, n.tol + radius)], w, h);
+                hard.and_then(|h| intersect(h, b)).or(hard)
+            }
+            None => hard,
+        }
     }
 
     /// Phase 3: finds lost views again.
@@ -205,23 +267,27 @@ impl Assoc {
         cal: &StereoCalibration,
     ) {
         let plan = self.search_plan(left, right, cal);
-        if plan[0].0 == 0 && plan[1].0 == 0 {
+        if plan[0].bits == 0 && plan[1].bits == 0 {
             return;
         }
         let mut scanned = [false; 2];
-        if let Some(f) = lf {
-            if plan[0].0 != 0 {
-                left.scan(f, plan[0].0, plan[0].1.flatten());
-                scanned[0] = true;
-                self.scans += u64::from(plan[0].1.flatten().is_none());
+        for (k, (t, f)) in [(&mut *left, lf), (&mut *right, rf)]
+            .into_iter()
+            .enumerate()
+        {
+            let (Some(f), p) = (f, &plan[k]) else {
+                continue;
+            };
+            if p.bits == 0 {
+                continue;
             }
-        }
-        if let Some(f) = rf {
-            if plan[1].0 != 0 {
-                right.scan(f, plan[1].0, plan[1].1.flatten());
-                scanned[1] = true;
-                self.scans += u64::from(plan[1].1.flatten().is_none());
+            if p.whole {
+                t.scan(f, p.bits, None);
+                self.scans += 1;
+            } else {
+                t.scan_windows(f, &p.windows);
             }
+            scanned[k] = true;
         }
         self.resolve_parted(left, right, lf, rf, scanned, cal);
         for _ in 0..PASSES {
