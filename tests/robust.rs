@@ -244,6 +244,20 @@ fn crossing_320() {
     );
 }
 
+/// `crossing_320` with the prediction noise scaled to the ball's image size
+/// (`noise_radius_px = 7`, as the 320x240 board configs set it): the plain targets hold.
+/// Measured: lost 0.76 %, 0 swaps, longest wrong run 1 frame, 3D median 7.5 mm, back after
+/// 1.2 frames on average (unscaled: 1.13 %, 7.8 mm, 1.6).
+#[test]
+fn crossing_320_noise_scaled() {
+    let spec = small("crossing");
+    let rec = record("robust-crossing-scaled", &spec);
+    let (reports, angles) = tracker(&rec.track(|p| p.noise_radius_px = 7.0));
+    let s = score(&rec, &reports, &angles);
+    println!("\n=== crossing at 320x240, noise scaled to the ball ===\n{s}");
+    assert_targets(&s, 320, &TARGETS);
+}
+
 /// The long preset at 320x240, the tracker only (the peer's run of it is `dance_320_peer`
 /// and `dance_640`): about 4 s of the default suite natively, minutes under qemu, so the
 /// emulated runs skip it (`common::skip_when_emulated`).

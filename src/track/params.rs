@@ -122,14 +122,14 @@ macro_rules! marker_params {
         /// Why: at 320x240 (ball radius ~3.2 px) the unscaled 3 px noises throw most particles
         /// off the ball (23 % land on it, 38 % at 640x480), so the filter's own loss test
         /// fires on 7 % of the views (`room`, seed 1): each a recovery scan and a velocity
-        /// reset. Measured with 7.0 (the zz scorer, seeds 1-6 of `crossing` and `dance` at
-        /// 320x240): recoveries 4-5x fewer, lost, re-acquisition and 3D median better, and
-        /// 3 identity swaps in 12 runs against 15 unscaled, but all 3 in runs that had none;
-        /// at 640x480 (seeds 1-3) `crossing` is about even but `dance` is worse (seed 3: 9
-        /// swaps against 5; seed 2: back after 25 frames against 8). So it is not on by
-        /// default yet. Without the same-colour exception (or scaled by this frame's radius,
-        /// which shrinks as a ball is hidden) it swapped far more: the filter clung to a
-        /// hidden ball's last sliver and then to the sibling in front of it.
+        /// reset. Measured with 7.0 (the scratch scorer, seeds 1-6 of `crossing` and `dance`,
+        /// with `assoc::parted`): at 320x240 identity swaps 3 against 10 unscaled, wrong runs
+        /// over 2 frames 5 against 8, mean lost 0.87 % against 1.23 %, recoveries 4-5x fewer;
+        /// at 640x480 swaps 3 against 0 and lost 0.83 % against 0.72 %. 5.0 leaves 640x480
+        /// as it is but helps 320x240 less (6 swaps). So it is not on by default; the 320x240
+        /// board configs set 7.0. Without the same-colour exception (or scaled by this
+        /// frame's radius, which shrinks as a ball is hidden) it swapped far more: the filter
+        /// clung to a hidden ball's last sliver and then to the sibling in front of it.
         noise_radius_px: f64 = 0.0, check range_f(0.0, 1000.0);
         /// A particle whose likelihood is below this fraction of the peak counts as "low". Default 0.05.
         low_likelihood: f64 = 0.05, check range_f(0.0, 1.0);
