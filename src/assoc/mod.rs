@@ -717,14 +717,8 @@ impl Assoc {
             .triangulate(px(l), px(r), self.params.max_reprojection_px)
             .ok()?;
         in_depth_range(cal, t.point)?;
-        let u = cal.uncertainty(t.point, self.params.pixel_sigma);
         Some((
-            PointEstimate {
-                x: t.point,
-                view: u.view,
-                sigma_lateral: u.lateral,
-                sigma_depth: u.depth,
-            },
+            PointEstimate::seen(cal, t.point, self.params.pixel_sigma),
             t.reprojection_px,
         ))
     }

@@ -161,9 +161,9 @@ impl Assoc {
 
     /// How well point `p` fits marker `k`'s segments to its accepted neighbours alone
     /// (not its prediction: see the module docs), with its size and the known
-    /// distractors: `Σ (residual / tol)²`, or `None` when its size or a distractor rules it
-    /// out, or a segment is over `limit` tolerances.
-    fn segments_fit(&self, k: usize, p: &Pairing, limit: f64) -> Option<f64> {
+    /// distractors: `(Σ (residual / tol)², every segment within its tolerance)`, or `None`
+    /// when its size or a distractor rules it out.
+    fn segments_fit(&self, k: usize, p: &Pairing) -> Option<(f64, bool)> {
         let own = self.memory[k].radius_m;
         if own > 0.0 {
             let f = p.radius_m / own;
@@ -175,17 +175,18 @@ impl Assoc {
             return None;
         }
         let (shells, _) = self.constraints(k);
-        super::recover::constraint_cost(&p.point, &shells, None, limit)
+        let cost = super::recover::constraint_cost(&p.point, &shells, None, f64::INFINITY)?;
+        let fits = super::recover::constraint_cost(&p.point, &shells, None, 1.0).is_some();
+        Some((cost, fits))
     }
 
     /// Of `balls`, the one that fits marker `k` best: `(cost, fits within tolerance, ball)`.
     fn best_for(&self, k: usize, balls: &[Ball]) -> Option<(f64, bool, Ball)> {
         let mut best: Option<(f64, bool, Ball)> = None;
         for b in balls {
-            let Some(cost) = self.segments_fit(k, &b.pairing, f64::INFINITY) else {
+            let Some((cost, fits)) = self.segments_fit(k, &b.pairing) else {
                 continue;
             };
-            let fits = self.segments_fit(k, &b.pairing, 1.0).is_some();
             if best.as_ref().is_none_or(|(c, ..)| cost < *c) {
                 best = Some((cost, fits, *b));
             }
@@ -194,12 +195,12 @@ impl Assoc {
     }
 
     /// Same-colour arm markers that met and are on two balls now (each in both views, or
-    /// in one with a free region of its colour on its epipolar line in the other): when the assignment the filters hold
-    /// breaks a segment (over its tolerance, as `check_body` rejects) and the crossed one
-    /// fits every segment of both and costs less, the two exchange balls. The body's own
-    /// threshold decides; there is no margin on top (a held assignment that breaks the
-    /// body would be rejected anyway). Both need a segment to an accepted neighbour
-    /// (nothing else here says which is which).
+    /// in one with a free region of its colour on its epipolar line in the other): when
+    /// the assignment the filters hold breaks a segment (over its tolerance, as
+    /// `check_body` rejects) and the crossed one fits every segment of both and costs
+    /// less, the two exchange balls. The body's own threshold decides; there is no margin
+    /// on top (a held assignment that breaks the body would be rejected anyway). Both need
+    /// a segment to an accepted neighbour (nothing else here says which is which).
     pub(super) fn resolve_parted<T: AsRef<[u8]>>(
         &mut self,
         left: &mut CameraTracker,
@@ -313,11 +314,7 @@ impl Assoc {
             Side::Right => self.pair(cal, o, a),
         };
         // `(cost, fits)` of marker `k` at a point, or on the ray of view `b` in `c`.
-        let at_point = |k: usize, p: Option<Pairing>| {
-            let p = p?;
-            let cost = self.segments_fit(k, &p, f64::INFINITY)?;
-            Some((cost, self.segments_fit(k, &p, 1.0).is_some()))
-        };
+        let at_point = |k: usize, p: Option<Pairing>| self.segments_fit(k, &p?);
         let on_ray = |k: usize, b: &Blob| {
             let (origin, dir) = super::ray(super::camera(cal, c), b.centre());
             let (shells, _) = self.constraints(k);
@@ -349,15 +346,9 @@ impl Assoc {
         }
         // The point is checked with the rest next frame; this frame it is the crossed one.
         if let Some(p) = taken {
-            let u = cal.uncertainty(p.world, self.params.pixel_sigma);
             let w = &mut self.work[both];
             w.accepted = true;
-            w.est = Some(PointEstimate {
-                x: p.world,
-                view: u.view,
-                sigma_lateral: u.lateral,
-                sigma_depth: u.depth,
-            });
+            w.est = Some(PointEstimate::seen(cal, p.world, self.params.pixel_sigma));
         }
         self.work[single].one_view_ok[c.index()] = true;
     }
@@ -401,18 +392,13 @@ impl Assoc {
             }
         }
         for (k, ball) in [(i, for_i), (j, for_j)] {
-            let u = cal.uncertainty(ball.pairing.world, self.params.pixel_sigma);
+            let est = PointEstimate::seen(cal, ball.pairing.world, self.params.pixel_sigma);
             let w = &mut self.work[k];
             w.live = [left.is_tracked(k), right.is_tracked(k)];
             w.respawned = true;
             w.accepted = w.live[0] && w.live[1];
             w.reason = None;
-            w.est = Some(PointEstimate {
-                x: ball.pairing.world,
-                view: u.view,
-                sigma_lateral: u.lateral,
-                sigma_depth: u.depth,
-            });
+            w.est = Some(est);
         }
     }
 }

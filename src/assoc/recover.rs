@@ -398,18 +398,13 @@ impl Assoc {
         if let (Some(b), Some(f)) = (rb, rf) {
             right.respawn(i, &b, f, true);
         }
-        let u = cal.uncertainty(pairing.world, self.params.pixel_sigma);
+        let est = PointEstimate::seen(cal, pairing.world, self.params.pixel_sigma);
         let w = &mut self.work[i];
         w.live = [left.is_tracked(i), right.is_tracked(i)];
         w.respawned = true;
         w.accepted = true;
         w.reason = None;
-        w.est = Some(PointEstimate {
-            x: pairing.world,
-            view: u.view,
-            sigma_lateral: u.lateral,
-            sigma_depth: u.depth,
-        });
+        w.est = Some(est);
     }
 
     /// Marker `i` is lost in both views and no free pair of regions fits it, but the pair a
@@ -790,17 +785,11 @@ impl Assoc {
             max_x: floor_px(at.x) + ri,
             max_y: floor_px(at.y) + ri,
         };
-        let u = cal.uncertainty(x, self.params.pixel_sigma);
         Some((
             seed,
             Pairing {
                 world: x,
-                point: PointEstimate {
-                    x,
-                    view: u.view,
-                    sigma_lateral: u.lateral,
-                    sigma_depth: u.depth,
-                },
+                point: PointEstimate::seen(cal, x, self.params.pixel_sigma),
                 reprojection_px: 0.0,
                 radius_m,
                 cost: cost + 1.0,

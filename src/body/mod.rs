@@ -26,6 +26,8 @@ pub mod tpose;
 
 use glam::DVec3;
 
+use crate::stereo::StereoCalibration;
+
 pub use crate::pose::ARM_MARKERS;
 
 pub const L_SHOULDER: usize = 0;
@@ -202,6 +204,18 @@ pub struct PointEstimate {
 }
 
 impl PointEstimate {
+    /// Point `x` as the two cameras see it: its stereo uncertainty for `sigma_px` pixels of
+    /// image noise ([`StereoCalibration::uncertainty`]).
+    pub fn seen(cal: &StereoCalibration, x: DVec3, sigma_px: f64) -> PointEstimate {
+        let u = cal.uncertainty(x, sigma_px);
+        PointEstimate {
+            x,
+            view: u.view,
+            sigma_lateral: u.lateral,
+            sigma_depth: u.depth,
+        }
+    }
+
     /// A point known exactly (tests, hand-made models).
     pub fn exact(x: DVec3) -> PointEstimate {
         PointEstimate {

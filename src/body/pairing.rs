@@ -124,15 +124,9 @@ pub fn pair(cal: &StereoCalibration, l: Disk, r: Disk, limit_px: f64) -> Option<
         return None;
     }
     let size = ratio.ln() / RADIUS_RATIO.ln();
-    let u = cal.uncertainty(t.point, REGION_PIXEL_SIGMA);
     Some(Pairing {
         world: t.point,
-        point: PointEstimate {
-            x: t.point,
-            view: u.view,
-            sigma_lateral: u.lateral,
-            sigma_depth: u.depth,
-        },
+        point: PointEstimate::seen(cal, t.point, REGION_PIXEL_SIGMA),
         reprojection_px: t.reprojection_px,
         radius_m: (rl + rr) / 2.0,
         cost: (t.reprojection_px / limit_px).powi(2) + size * size,
