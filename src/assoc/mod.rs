@@ -241,6 +241,9 @@ struct Memory {
     alone: [u16; 2],
     /// Frame of the last triangulated point (`world` may be from one view's ray since).
     at_3d: u64,
+    /// The last triangulated point (`world` may be from one view's ray since: its depth
+    /// is what the constraints made it, not where the marker was seen).
+    seen_3d: Option<DVec3>,
 }
 
 /// A camera of the rig: 0 = left, 1 = right.
@@ -1162,6 +1165,7 @@ impl Assoc {
             _ => DVec3::ZERO,
         };
         m.world = Some(x);
+        m.seen_3d = Some(x);
         m.at = frame;
         m.at_3d = frame;
     }

@@ -659,10 +659,12 @@ impl Assoc {
         if self.on_known_distractor(i, p) {
             return None;
         }
-        // Out of reach of where it was last seen (whatever its velocity was).
+        // Out of reach of where it was last seen in 3D (whatever its velocity was). Not of
+        // a point on one view's ray since: its depth is what the constraints made it, and
+        // a wrong one would keep every later pairing out of reach.
         let m = &self.memory[i];
-        if let Some(last) = m.world {
-            let dt = self.frame.saturating_sub(m.at) as f64;
+        if let Some(last) = m.seen_3d {
+            let dt = self.frame.saturating_sub(m.at_3d) as f64;
             let reach = REACH_M + REACH_PER_FRAME_M * dt + STEREO_SIGMAS * p.point.sigma_depth;
             if last.distance(p.world) > reach {
                 return None;

@@ -181,7 +181,9 @@ impl Assoc {
             right.respawn(i, &rb, rf, false);
             self.memory[i] = Memory {
                 world: Some(c.world),
+                seen_3d: Some(c.world),
                 at: self.frame,
+                at_3d: self.frame,
                 radius_m,
                 ..Memory::default()
             };

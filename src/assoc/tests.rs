@@ -100,10 +100,16 @@ impl Rig {
 
     /// One frame of `balls` through both trackers and the stage.
     fn step(&mut self, balls: &[(DVec3, [u8; 3])]) -> [Verdict; 6] {
-        let (lb, rb) = (
-            render(&self.cal.left, balls),
-            render(&self.cal.right, balls),
-        );
+        self.step_views(balls, balls)
+    }
+
+    /// One frame with `left` drawn for the left camera and `right` for the right one.
+    fn step_views(
+        &mut self,
+        left: &[(DVec3, [u8; 3])],
+        right: &[(DVec3, [u8; 3])],
+    ) -> [Verdict; 6] {
+        let (lb, rb) = (render(&self.cal.left, left), render(&self.cal.right, right));
         let lf = YuyvFrame::new_checked(&lb[..], W, H).unwrap();
         let rf = YuyvFrame::new_checked(&rb[..], W, H).unwrap();
         self.left.track_phase(&lf);
@@ -264,4 +270,41 @@ fn a_marker_hidden_at_the_start_is_found_when_it_shows() {
     let v = rig.step(&person(&tpose()));
     assert_eq!(v[3].status, Status::Tracked, "{:?}", v[3]);
     assert!(v[3].world.unwrap().distance(tpose()[3]) < 0.05);
+}
+
+#[test]
+fn a_view_shown_again_is_found_whatever_depth_its_one_view_gave() {
+    let mut rig = Rig::new();
+    let balls = person(&tpose());
+    for _ in 0..4 {
+        rig.step(&balls);
+    }
+    assert!(rig.assoc.started());
+    // The right hand hidden from the left camera only: seen on the right camera's ray,
+    // where its depth is what the constraints make it.
+    let without: Vec<_> = balls
+        .iter()
+        .enumerate()
+        .filter(|(m, _)| *m != 5)
+        .map(|(_, b)| *b)
+        .collect();
+    for _ in 0..3 {
+        let v = rig.step_views(&without, &balls);
+        assert_eq!(v[5].status, Status::OneView, "{:?}", v[5]);
+    }
+    // Say that depth went wrong (a biased view before the loss, a far root of the
+    // forearm's sphere): 0.4 m too far along the ray.
+    let (origin, dir) = ray(&rig.cal.right, rig.right.views()[5].position.unwrap());
+    let m = &mut rig.assoc.memory[5];
+    let t = (tpose()[5] - origin).length();
+    m.world = Some(origin + dir * (t + 0.4));
+    m.vel = DVec3::ZERO;
+    // Shown again: found in the frame it shows, where both views put it.
+    let v = rig.step(&balls);
+    assert_eq!(v[5].status, Status::Tracked, "{:?}", v[5]);
+    assert!(
+        v[5].world.unwrap().distance(tpose()[5]) < 0.05,
+        "{:?}",
+        v[5]
+    );
 }
