@@ -200,6 +200,12 @@ const UNDECIDED_FRAMES: u8 = 2;
 /// ball is in front of a region of its colour) is above this has no outline left to
 /// place it by.
 const RING_MAX: u8 = 200;
+/// A view whose disk is wider than this many times the ball's image radius at the
+/// marker's depth (plus [`OVERSIZE_SLACK_PX`] for small images) has grown into something
+/// of its colour beside the ball (a cushion, a poster): its centre is not the ball's.
+/// Tracked balls measure 0.8-1.0 times it, blurred or not.
+const OVERSIZE: f64 = 1.4;
+const OVERSIZE_SLACK_PX: f64 = 1.0;
 /// Two same-colour balls closer than this share of a diameter (plus the stereo σ) are
 /// one ball seen by two filters.
 const MERGED_SHARE: f64 = 0.8;
@@ -447,6 +453,7 @@ impl Assoc {
             }
         }
         self.triangulate_live(left, right, cal);
+        self.check_oversize(left, right, cal);
         self.unswap(left, right, cal);
         self.check_motion();
         self.check_body();
@@ -657,11 +664,7 @@ impl Assoc {
             return false;
         };
         let cam = camera(cal, side);
-        let r_m = if self.memory[i].radius_m > 0.0 {
-            self.memory[i].radius_m
-        } else {
-            self.params.ball_radius_m
-        };
+        let r_m = self.ball_radius_m(i);
         self.near_distractor(self.group[i], cam, px(p), r_m, view.radius.to_num())
     }
 
@@ -685,6 +688,65 @@ impl Assoc {
         self.work[i].live[side.index()] = false;
         self.work[i].one_view_ok[side.index()] = false;
         self.memory[i].undecided = 0;
+    }
+
+    /// Marker `i`'s ball radius, metres: measured at the start, else the configured one.
+    fn ball_radius_m(&self, i: usize) -> f64 {
+        if self.memory[i].radius_m > 0.0 {
+            self.memory[i].radius_m
+        } else {
+            self.params.ball_radius_m
+        }
+    }
+
+    /// Drops views whose disk is much wider than the ball at the marker's depth (this
+    /// frame's point, else its last 3D): [`OVERSIZE`]. A marker that loses a view loses
+    /// this frame's point with it.
+    fn check_oversize(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        for i in 0..self.n {
+            let r_m = self.ball_radius_m(i);
+            let Some(x) = self.work[i].est.map(|e| e.x).or(self.memory[i].world) else {
+                continue;
+            };
+            for side in [Side::Left, Side::Right] {
+                if !self.work[i].live[side.index()] {
+                    continue;
+                }
+                let cam = camera(cal, side);
+                let z = cam.to_camera(x).z;
+                if z <= 0.0 {
+                    continue;
+                }
+                let expected = cam.fx * r_m / z;
+                let t = Self::tracker(side, left, right);
+                let views = t.views();
+                let radius: f64 = views[i].radius.to_num();
+                // Beside a same-colour marker the wide disk is the two balls: the
+                // same-colour rules keep them apart, and dropping one loses who is who.
+                let here = views[i].position.map(px);
+                let beside = (0..self.n).any(|j| {
+                    let there = views[j].position.map(px).or_else(|| {
+                        self.memory[j].world.and_then(|w| cam.project(w))
+                    });
+                    j != i
+                        && self.group[j] == self.group[i]
+                        && matches!((here, there), (Some(a), Some(b)) if a.distance(b) < 4.0 * expected)
+                });
+                if !beside && radius > OVERSIZE * expected + OVERSIZE_SLACK_PX {
+                    t.drop_marker(i);
+                    let w = &mut self.work[i];
+                    w.live[side.index()] = false;
+                    w.reason = Some(Reason::Region);
+                    w.est = None;
+                    w.reprojection = None;
+                }
+            }
+        }
     }
 
     /// Triangulates every marker with both views live.
