@@ -278,6 +278,9 @@ struct Work {
     reason: Option<Reason>,
     /// Found this frame by a respawn.
     respawned: bool,
+    /// The view sits on a nearer same-colour sibling's ball (see [`Assoc::check_hidden`]):
+    /// its filter follows on, but it is not reported.
+    covered: [bool; 2],
 }
 
 /// The association stage for one rig.
@@ -997,7 +1000,12 @@ impl Assoc {
     }
 
     /// A same-colour marker whose view sits on a sibling's in one camera is behind it
-    /// there (the one farther from that camera, by their points), and not seen there.
+    /// there (the one farther from that camera), and not seen there. It sits on the
+    /// sibling's ball when it is within the sibling's image radius of the sibling's view:
+    /// the radius a ball of its size has at its depth (`fx·R/z`), not the tracker's, which
+    /// shrinks as the two filters share the ball's pixels (each takes the half nearer it,
+    /// so the two views sit apart on one ball). Or within 3/4 of the larger tracker radius
+    /// when only the sibling passed this frame's checks.
     fn check_hidden(
         &mut self,
         left: &mut CameraTracker,
@@ -1019,30 +1027,48 @@ impl Assoc {
                     let (Some(p), Some(q)) = (t.views()[i].position, t.views()[j].position) else {
                         continue;
                     };
-                    let r = t.views()[i].radius.max(t.views()[j].radius);
-                    let reach = (r.to_bits() as i64) * 3 / 4;
-                    if q.dist2(p) >= reach * reach {
-                        continue;
-                    }
-                    // `i` is hidden if it is farther from this camera than `j`, or if only
-                    // `j` passed this frame's checks. The depth order is last frame's
-                    // points where there are any: this frame's are one ball's when both
-                    // filters sit on it, alike but for noise, and could put a different
-                    // marker behind in each camera.
+                    let r = t.views()[i].radius.max(t.views()[j].radius).to_num::<f64>();
+                    let d = px(p).distance(px(q));
+                    // `i` is behind `j` by the depth order seen while both were
+                    // triangulated and apart, else by their points: last frame's where
+                    // there are any (this frame's are one ball's when both filters sit on
+                    // it, alike but for noise, and could put a different marker behind in
+                    // each camera).
                     let before = |k: usize| self.memory[k].world.or(self.depth_point(k));
-                    let far = match (before(i), before(j)) {
-                        (Some(a), Some(b)) => cam.to_camera(a).z > cam.to_camera(b).z,
-                        _ => false,
+                    let behind = self.in_front(j, i);
+                    let (far, front_r) = match (before(i), before(j)) {
+                        (Some(a), Some(b)) => {
+                            let (za, zb) = (cam.to_camera(a).z, cam.to_camera(b).z);
+                            let far = behind || (!self.in_front(i, j) && za > zb);
+                            let r_m = if self.memory[j].radius_m > 0.0 {
+                                self.memory[j].radius_m
+                            } else {
+                                self.params.ball_radius_m
+                            };
+                            (far, if zb > 0.0 { cam.fx * r_m / zb } else { 0.0 })
+                        }
+                        _ => (false, 0.0),
                     };
                     let outranked = self.work[j].accepted && !self.work[i].accepted;
-                    if far || outranked {
+                    let under = d < 0.75 * r;
+                    // On the sibling's whole ball, where the depth order is known.
+                    let covered = !under && behind && d < front_r;
+                    if (under && (far || outranked)) || covered {
                         let other = side.other().index();
                         let w = &mut self.work[i];
                         // Seen in the other camera, it stays there if it passed.
                         w.one_view_ok[other] |= w.accepted && w.live[other];
                         w.accepted = false;
                         w.reason = Some(Reason::Hidden);
-                        self.veto(i, side, left, right);
+                        if covered {
+                            // Not reported, but its filter follows the sliver it has, so
+                            // that it is there when the ball comes out from behind.
+                            w.covered[side.index()] = true;
+                            w.live[side.index()] = false;
+                            w.one_view_ok[side.index()] = false;
+                        } else {
+                            self.veto(i, side, left, right);
+                        }
                     }
                 }
             }
@@ -1052,8 +1078,12 @@ impl Assoc {
     /// Final verdicts and the memory for the next frame.
     fn conclude(&mut self, left: &CameraTracker, right: &CameraTracker, cal: &StereoCalibration) {
         for i in 0..self.n {
-            let live = [left.is_tracked(i), right.is_tracked(i)];
             let w = self.work[i];
+            let shown = |k: usize| w.respawned || !w.covered[k];
+            let live = [
+                left.is_tracked(i) && shown(0),
+                right.is_tracked(i) && shown(1),
+            ];
             let mut v = Verdict {
                 status: Status::Lost,
                 left: false,
