@@ -1212,11 +1212,41 @@ impl Assoc {
                 let apart = a.distance(b);
                 let r = self.memory[i].radius_m.max(self.memory[j].radius_m);
                 let (da, db) = (a.distance(mid), b.distance(mid));
-                if apart < NEAR_M && apart > 2.0 * r && da + r < db {
+                if apart < NEAR_M
+                    && apart > 2.0 * r
+                    && da + r < db
+                    && self.apart_in_images(i, j, a, b, cal)
+                {
                     self.front[i][j] = self.frame + 1;
                 }
             }
         }
+    }
+
+    /// Whether points `a` of marker `i` and `b` of `j` have balls whose images do not
+    /// touch in either camera (centres farther apart than the two image radii, `fx·R/z`).
+    /// Two filters on one ball give two points whose difference lies mostly along the
+    /// view, and is stereo noise: each takes the half of the ball nearer it, so their
+    /// disparities differ. A depth order is only seen where the balls are seen apart.
+    fn apart_in_images(
+        &self,
+        i: usize,
+        j: usize,
+        a: DVec3,
+        b: DVec3,
+        cal: &StereoCalibration,
+    ) -> bool {
+        let (ri, rj) = (self.ball_radius_m(i), self.ball_radius_m(j));
+        [&cal.left, &cal.right].into_iter().all(|cam| {
+            let (ca, cb) = (cam.to_camera(a), cam.to_camera(b));
+            let (Some(pa), Some(pb)) = (cam.project(a), cam.project(b)) else {
+                return false;
+            };
+            if ca.z <= 0.0 || cb.z <= 0.0 {
+                return false;
+            }
+            pa.distance(pb) > cam.fx * (ri / ca.z + rj / cb.z)
+        })
     }
 
     /// Whether marker `i` was last seen in front of `j` (within [`FRONT_FRAMES`]).

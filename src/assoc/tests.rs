@@ -308,3 +308,22 @@ fn a_view_shown_again_is_found_whatever_depth_its_one_view_gave() {
         v[5]
     );
 }
+
+#[test]
+fn a_depth_order_needs_the_two_balls_apart_in_both_images() {
+    let rig = Rig::new();
+    let cal = rig.cal;
+    let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+    let a = DVec3::new(0.0, 1.2, 0.3);
+    let toward = (mid - a).normalize();
+    // Two filters on one ball: points 6 cm apart, along the view (their disparities
+    // differ), both images on one disk.
+    let b = a + toward * 0.06;
+    assert!(!rig.assoc.apart_in_images(2, 5, a, b, &cal));
+    // Two 3 cm balls 8 cm apart across the view: two disks in both images.
+    let side = toward.cross(DVec3::Y).normalize();
+    let c = a + side * 0.08 + toward * 0.02;
+    assert!(rig.assoc.apart_in_images(2, 5, a, c, &cal));
+    // Overlapping (5 cm apart) is not apart.
+    assert!(!rig.assoc.apart_in_images(2, 5, a, a + side * 0.05, &cal));
+}
