@@ -199,8 +199,11 @@ impl Assoc {
     /// the assignment the filters hold breaks a segment (over its tolerance, as
     /// `check_body` rejects) and the crossed one fits every segment of both and costs
     /// less, the two exchange balls. The body's own threshold decides; there is no margin
-    /// on top (a held assignment that breaks the body would be rejected anyway). Both need
-    /// a segment to an accepted neighbour (nothing else here says which is which).
+    /// on top (a held assignment that breaks the body would be rejected anyway). One of the
+    /// two needs a segment to an accepted neighbour (nothing else here says which is
+    /// which): a marker without one fits any ball, so then its sibling's segments decide,
+    /// and it takes the ball its sibling leaves (its own elbow hidden as the hands part
+    /// is no reason to keep the sibling's ball).
     pub(super) fn resolve_parted<T: AsRef<[u8]>>(
         &mut self,
         left: &mut CameraTracker,
@@ -217,8 +220,7 @@ impl Assoc {
                     || self.role[j].is_none()
                     || !(self.recovery[i] && self.recovery[j])
                     || !self.met_recently(i, j)
-                    || self.constraints(i).0.is_empty()
-                    || self.constraints(j).0.is_empty()
+                    || (self.constraints(i).0.is_empty() && self.constraints(j).0.is_empty())
                 {
                     continue;
                 }

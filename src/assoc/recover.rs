@@ -416,7 +416,8 @@ impl Assoc {
     /// `i`'s number of constraint terms (what `i` at the edge of every tolerance would
     /// cost), and below the straight assignment (`j` where it is, `i` at the free pair)
     /// when `i` fits there too; `j`'s own prediction must allow its move (a filter that
-    /// stayed on its ball has a fresh one that rules the other ball out). Needs something
+    /// stayed on its ball has a fresh one that rules the other ball out) unless the two
+    /// met recently (their tracks are then no evidence of who is who). Needs something
     /// to check `i` against.
     fn exchange(
         &self,
@@ -480,10 +481,14 @@ impl Assoc {
                         continue;
                     };
                     // `j`'s own motion must allow the move (a filter that stayed on its
-                    // ball has a fresh prediction that rules the other ball out).
-                    let moves = self
-                        .prediction(j)
-                        .is_none_or(|n| constraint_cost(&there.point, &[], Some(n), 1.0).is_some());
+                    // ball has a fresh prediction that rules the other ball out), unless
+                    // the two met within `MET_FRAMES`: then `j`'s track, and so its
+                    // prediction, followed whichever ball its filter took as they parted,
+                    // and is no evidence of its identity (see `parted`).
+                    let moves = self.met_recently(i, j)
+                        || self.prediction(j).is_none_or(|n| {
+                            constraint_cost(&there.point, &[], Some(n), 1.0).is_some()
+                        });
                     // Against the straight assignment where `i` fits the free pair too.
                     let straight = self
                         .fit(i, &there)
