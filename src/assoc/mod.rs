@@ -460,6 +460,7 @@ impl Assoc {
         }
         self.triangulate_live(left, right, cal);
         self.check_oversize(left, right, cal);
+        self.check_distractors(left, right);
         self.unswap(left, right, cal);
         self.check_motion();
         self.check_body();
@@ -752,6 +753,29 @@ impl Assoc {
                     w.reprojection = None;
                 }
             }
+        }
+    }
+
+    /// Drops both views of a marker whose point is a known distractor's (a ball of its
+    /// colour that stood in the room at the start): a filter that jumped onto the shelf
+    /// ball as the hand passed sees a ball of the right colour and size in both cameras,
+    /// consistent in 3D, and with the elbow briefly unseen nothing else would rule it
+    /// out. A hand really holding the ball is unknown for as long as it does: honest.
+    fn check_distractors(&mut self, left: &mut CameraTracker, right: &mut CameraTracker) {
+        for i in 0..self.n {
+            let Some(e) = self.work[i].est else { continue };
+            if !self.at_known_distractor(i, e.x, e.sigma_depth) {
+                continue;
+            }
+            for side in [Side::Left, Side::Right] {
+                if self.work[i].live[side.index()] {
+                    self.veto(i, side, left, right);
+                }
+            }
+            let w = &mut self.work[i];
+            w.reason = Some(Reason::Distractor);
+            w.est = None;
+            w.reprojection = None;
         }
     }
 

@@ -693,10 +693,16 @@ impl Assoc {
     /// Whether pairing `p` is a ball of marker `i`'s colour that stood still in the room at
     /// the start: not the marker (it was there while the marker was elsewhere).
     pub(super) fn on_known_distractor(&self, i: usize, p: &Pairing) -> bool {
+        self.at_known_distractor(i, p.world, p.point.sigma_depth)
+    }
+
+    /// Whether marker `i` at `at` (depth σ `sigma_depth`) is where a ball of its colour
+    /// stood in the room at the start (within [`DISTRACTOR_M`] plus the σ).
+    pub(super) fn at_known_distractor(&self, i: usize, at: DVec3, sigma_depth: f64) -> bool {
         let g = self.group[i];
         self.distractors
             .iter()
-            .any(|&(dg, x)| dg == g && x.distance(p.world) <= DISTRACTOR_M + p.point.sigma_depth)
+            .any(|&(dg, x)| dg == g && x.distance(at) <= DISTRACTOR_M + sigma_depth)
     }
 
     /// Marker `i` is seen in `anchor` only: its region in the other view, along the

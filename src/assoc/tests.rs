@@ -327,3 +327,37 @@ fn a_depth_order_needs_the_two_balls_apart_in_both_images() {
     // Overlapping (5 cm apart) is not apart.
     assert!(!rig.assoc.apart_in_images(2, 5, a, a + side * 0.05, &cal));
 }
+
+#[test]
+fn a_point_where_a_ball_of_its_colour_stood_at_the_start_is_not_reported() {
+    let mut rig = Rig::new();
+    let shelf = DVec3::new(-1.2, 1.4, -0.4);
+    let mut balls = person(&tpose());
+    balls.push((shelf, BLUE));
+    rig.step(&balls);
+    assert!(rig.assoc.started());
+    // The right elbow hidden (nothing to check the hand's forearm against), the right
+    // hand moves onto the shelf ball, 3 cm a frame.
+    let steps = 21;
+    let mut last = [Verdict::SEARCHING; 6];
+    for f in 1..=steps {
+        let mut pose = tpose();
+        pose[5] += (shelf - tpose()[5]) * (f as f64 / steps as f64);
+        let scene: Vec<_> = person(&pose)
+            .into_iter()
+            .enumerate()
+            .filter(|(m, _)| *m != 4)
+            .map(|(_, b)| b)
+            .chain([(shelf, BLUE)])
+            .collect();
+        last = rig.step(&scene);
+    }
+    // On the shelf ball's place: both views see a ball of its colour and size, consistent
+    // in 3D, and that is the shelf ball: not reported.
+    assert!(last[5].world.is_none(), "{:?}", last[5]);
+    assert!(!last[5].left && !last[5].right, "{:?}", last[5]);
+    // The other arm is untouched.
+    for (m, v) in last.iter().enumerate().take(3) {
+        assert_eq!(v.status, Status::Tracked, "{m}: {v:?}");
+    }
+}
