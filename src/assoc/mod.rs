@@ -20,9 +20,10 @@
 //!    views disagree, or whose segments to its neighbours break the model, or that jumped
 //!    away from its own prediction, is not reported; the view at fault is found by
 //!    checking each view's ray alone against the neighbours and the prediction
-//!    ([`crate::body::best_on_ray`]), and dropped. Two same-colour markers whose views are
-//!    swapped in one camera are swapped back when the crossed pairing is the consistent
-//!    one. A view tracked alone is checked the same way;
+//!    ([`crate::body::best_on_ray`]), and dropped. A point where a ball of the marker's
+//!    colour stood in the room at the start is that ball, not the marker. Two same-colour
+//!    markers whose views are swapped in one camera are swapped back when the crossed
+//!    pairing is the consistent one. A view tracked alone is checked the same way;
 //! 3. **recovers** lost views by geometry: along the epipolar line of the other view when
 //!    it is tracked, else at stereo pairs of regions near the body's prediction, always
 //!    within the segment lengths of tracked neighbours, in a window around the prediction
