@@ -707,6 +707,13 @@ impl Assoc {
         }
     }
 
+    /// The image radius of marker `i`'s ball centred at `x` in `cam`, pixels (`fx·R/z`);
+    /// `None` behind the camera.
+    fn image_radius_px(&self, i: usize, cam: &Camera, x: DVec3) -> Option<f64> {
+        let z = cam.to_camera(x).z;
+        (z > 0.0).then(|| cam.fx * self.ball_radius_m(i) / z)
+    }
+
     /// Drops views whose disk is much wider than the ball at the marker's depth (this
     /// frame's point, else its last 3D): [`OVERSIZE`]. A marker that loses a view loses
     /// this frame's point with it.
@@ -717,7 +724,6 @@ impl Assoc {
         cal: &StereoCalibration,
     ) {
         for i in 0..self.n {
-            let r_m = self.ball_radius_m(i);
             let Some(x) = self.work[i].est.map(|e| e.x).or(self.memory[i].world) else {
                 continue;
             };
@@ -726,11 +732,9 @@ impl Assoc {
                     continue;
                 }
                 let cam = camera(cal, side);
-                let z = cam.to_camera(x).z;
-                if z <= 0.0 {
+                let Some(expected) = self.image_radius_px(i, cam, x) else {
                     continue;
-                }
-                let expected = cam.fx * r_m / z;
+                };
                 let t = Self::tracker(side, left, right);
                 let views = t.views();
                 let radius: f64 = views[i].radius.to_num();
@@ -1130,12 +1134,7 @@ impl Assoc {
                         (Some(a), Some(b)) => {
                             let (za, zb) = (cam.to_camera(a).z, cam.to_camera(b).z);
                             let far = behind || (!self.in_front(i, j) && za > zb);
-                            let r_m = if self.memory[j].radius_m > 0.0 {
-                                self.memory[j].radius_m
-                            } else {
-                                self.params.ball_radius_m
-                            };
-                            (far, if zb > 0.0 { cam.fx * r_m / zb } else { 0.0 })
+                            (far, self.image_radius_px(j, &cam, b).unwrap_or(0.0))
                         }
                         _ => (false, 0.0),
                     };
@@ -1261,16 +1260,16 @@ impl Assoc {
         b: DVec3,
         cal: &StereoCalibration,
     ) -> bool {
-        let (ri, rj) = (self.ball_radius_m(i), self.ball_radius_m(j));
         [&cal.left, &cal.right].into_iter().all(|cam| {
-            let (ca, cb) = (cam.to_camera(a), cam.to_camera(b));
-            let (Some(pa), Some(pb)) = (cam.project(a), cam.project(b)) else {
-                return false;
-            };
-            if ca.z <= 0.0 || cb.z <= 0.0 {
-                return false;
+            match (
+                cam.project(a),
+                cam.project(b),
+                self.image_radius_px(i, cam, a),
+                self.image_radius_px(j, cam, b),
+            ) {
+                (Some(pa), Some(pb), Some(ra), Some(rb)) => pa.distance(pb) > ra + rb,
+                _ => false,
             }
-            pa.distance(pb) > cam.fx * (ri / ca.z + rj / cb.z)
         })
     }
 

@@ -129,6 +129,16 @@ fn person(points: &[DVec3; 6]) -> Vec<(DVec3, [u8; 3])> {
     points.iter().copied().zip(COLORS).collect()
 }
 
+/// `balls` without the one at index `m` (a marker hidden from a camera, or from both).
+fn without(balls: &[(DVec3, [u8; 3])], m: usize) -> Vec<(DVec3, [u8; 3])> {
+    balls
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| *k != m)
+        .map(|(_, b)| *b)
+        .collect()
+}
+
 #[test]
 fn starts_at_once_on_a_unique_tpose_and_ignores_a_ball_of_hand_colour() {
     let mut rig = Rig::new();
@@ -247,12 +257,7 @@ fn swapped_hands_in_one_view_are_swapped_back() {
 fn a_marker_hidden_at_the_start_is_found_when_it_shows() {
     let mut rig = Rig::new();
     // The right shoulder hidden (behind something) while the T-pose is held.
-    let without: Vec<_> = person(&tpose())
-        .into_iter()
-        .enumerate()
-        .filter(|(m, _)| *m != 3)
-        .map(|(_, b)| b)
-        .collect();
+    let without = without(&person(&tpose()), 3);
     for f in 0..2 {
         let v = rig.step(&without);
         assert!(v.iter().all(|v| v.status == Status::Searching), "frame {f}");
@@ -282,12 +287,7 @@ fn a_view_shown_again_is_found_whatever_depth_its_one_view_gave() {
     assert!(rig.assoc.started());
     // The right hand hidden from the left camera only: seen on the right camera's ray,
     // where its depth is what the constraints make it.
-    let without: Vec<_> = balls
-        .iter()
-        .enumerate()
-        .filter(|(m, _)| *m != 5)
-        .map(|(_, b)| *b)
-        .collect();
+    let without = without(&balls, 5);
     for _ in 0..3 {
         let v = rig.step_views(&without, &balls);
         assert_eq!(v[5].status, Status::OneView, "{:?}", v[5]);
@@ -343,13 +343,8 @@ fn a_point_where_a_ball_of_its_colour_stood_at_the_start_is_not_reported() {
     for f in 1..=steps {
         let mut pose = tpose();
         pose[5] += (shelf - tpose()[5]) * (f as f64 / steps as f64);
-        let scene: Vec<_> = person(&pose)
-            .into_iter()
-            .enumerate()
-            .filter(|(m, _)| *m != 4)
-            .map(|(_, b)| b)
-            .chain([(shelf, BLUE)])
-            .collect();
+        let mut scene = without(&person(&pose), 4);
+        scene.push((shelf, BLUE));
         last = rig.step(&scene);
     }
     // On the shelf ball's place: both views see a ball of its colour and size, consistent
