@@ -26,7 +26,7 @@ use std::path::PathBuf;
 use glam::{DVec2, DVec3};
 use marker_mocap::config::{CameraConfig, Config, SourceSpec};
 use marker_mocap::pipeline::{Pipeline, DEFAULT_SEED};
-use marker_mocap::scene::score::{Reported, Score, Scorer};
+use marker_mocap::scene::score::{Reported, Score, Scorer, Thresholds};
 use marker_mocap::scene::{self, Person, Renderer, Rig, SceneSpec};
 use marker_mocap::source::{DumpSource, FrameSource, Lent};
 use marker_mocap::stereo::StereoCalibration;
@@ -154,6 +154,7 @@ fn sweep() {
         .map(|s| s.parse().expect("MM_SWEEP_SEEDS: numbers"))
         .collect();
     let (mut runs, mut lost, mut swaps, mut wrong, mut back) = (0u32, 0.0, 0, 0, 0);
+    let mut far = 0;
     for item in items.split_whitespace() {
         let spec = spec(item);
         let config = recording(item, &spec);
@@ -163,7 +164,7 @@ fn sweep() {
             let a = &s.all;
             println!(
                 "{item} seed+{offset}: lost {:.2} % swaps {} wrong>2 {} longest {} back max {} \
-                 3D median {:.1} mm 2D p95 {:.2} px angle median {:.2} deg",
+                 3D median {:.1} mm 2D p95 {:.2} px angle median {:.2} deg 3D far {} back mean {:.2}",
                 a.lost_percent(),
                 a.swaps,
                 a.wrong_runs,
@@ -171,18 +172,22 @@ fn sweep() {
                 a.reacquisition.max,
                 a.error_3d_mm.median,
                 a.error_2d.p95,
-                s.angle_deg.median
+                s.angle_deg.median,
+                a.far_3d,
+                a.reacquisition.mean
             );
             runs += 1;
             lost += a.lost_percent();
             swaps += a.swaps;
             wrong += a.wrong_runs;
             back = back.max(a.reacquisition.max);
+            far += a.far_3d;
         }
     }
     println!(
         "{runs} runs: mean lost {:.2} %, swaps {swaps}, wrong runs > 2 frames {wrong}, \
-         worst re-acquisition {back} frames",
-        lost / f64::from(runs.max(1))
+         worst re-acquisition {back} frames, 3D reports over {} mm off {far}",
+        lost / f64::from(runs.max(1)),
+        Thresholds::for_width(640).far_m * 1000.0
     );
 }
