@@ -23,7 +23,9 @@
 //!    ([`crate::body::best_on_ray`]), and dropped. A point where a ball of the marker's
 //!    colour stood in the room at the start is that ball, not the marker. Two same-colour
 //!    markers whose views are swapped in one camera are swapped back when the crossed
-//!    pairing is the consistent one. A view tracked alone is checked the same way;
+//!    pairing is the consistent one; two that met and parted with the depth order they
+//!    had before reversed (balls cannot pass through each other) are exchanged when the
+//!    crossed way fits their segments too. A view tracked alone is checked the same way;
 //! 3. **recovers** lost views by geometry: along the epipolar line of the other view when
 //!    it is tracked, else at stereo pairs of regions near the body's prediction, always
 //!    within the segment lengths of tracked neighbours, in a window around the prediction
@@ -465,6 +467,7 @@ impl Assoc {
         self.unswap(left, right, cal);
         self.check_motion();
         self.check_body();
+        self.check_depth_order(left, right, cal);
         self.check_merged(left, right, cal);
         // Blame: a marker whose two views are not accepted together.
         for i in 0..n {
@@ -1040,6 +1043,77 @@ impl Assoc {
             }
         }
         cost
+    }
+
+    /// Two same-colour arm markers that met, both accepted, whose points reverse the depth
+    /// order seen before they met: balls cannot pass through each other, so while their
+    /// images overlap the one in front stays in front. When the points put the one that was
+    /// behind clearly in front (by a ball radius plus the stereo uncertainty of the two
+    /// depths) and the crossed assignment fits both markers' segments too, the filters hold
+    /// each other's balls (they parted the wrong way: a child's short forearms, two hands
+    /// over the head, fit both ways): they are exchanged in both cameras, and the two
+    /// tracks' motion with them.
+    fn check_depth_order(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        if self.body.is_none() {
+            return;
+        }
+        let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+        for i in 0..self.n {
+            for j in 0..self.n {
+                if i == j
+                    || self.group[i] != self.group[j]
+                    || self.role[i].is_none()
+                    || self.role[j].is_none()
+                    || !self.met_recently(i, j)
+                {
+                    continue;
+                }
+                if !self.in_front(i, j) {
+                    continue;
+                }
+                let (wi, wj) = (self.work[i], self.work[j]);
+                if !(wi.accepted && wj.accepted && wi.live == [true; 2] && wj.live == [true; 2]) {
+                    continue;
+                }
+                let (Some(a), Some(b)) = (wi.est, wj.est) else {
+                    continue;
+                };
+                let r = self.ball_radius_m(i).max(self.ball_radius_m(j));
+                let margin = r + STEREO_SIGMAS * a.sigma_depth.hypot(b.sigma_depth);
+                if a.x.distance(mid) - b.x.distance(mid) <= margin {
+                    continue;
+                }
+                // Segments to accepted neighbours, or (none accepted) the reach of the
+                // nearest accepted marker along the arm.
+                let fits = |k: usize, at: &PointEstimate| {
+                    let (shells, _) = self.constraints(k);
+                    recover::constraint_cost(at, &shells, None, 1.0).is_some()
+                        && self
+                            .chain_reach(k)
+                            .is_none_or(|(x, reach)| x.distance(at.x) <= reach)
+                };
+                if !(fits(i, &b) && fits(j, &a)) {
+                    continue;
+                }
+                left.swap_markers(i, j);
+                right.swap_markers(i, j);
+                self.work.swap(i, j);
+                let (mi, mj) = (self.memory[i], self.memory[j]);
+                for (k, m) in [(i, mj), (j, mi)] {
+                    let own = &mut self.memory[k];
+                    own.world = m.world;
+                    own.vel = m.vel;
+                    own.at = m.at;
+                    own.seen_3d = m.seen_3d;
+                    own.at_3d = m.at_3d;
+                }
+            }
+        }
     }
 
     /// Where marker `i` is for depth order: this frame's point, else its last one.

@@ -590,7 +590,7 @@ impl Assoc {
 
     /// An accepted marker two segments from arm marker `i` through one that is not
     /// accepted, and how far `i` may be from it (both lengths and tolerances).
-    fn chain_reach(&self, i: usize) -> Option<(DVec3, f64)> {
+    pub(super) fn chain_reach(&self, i: usize) -> Option<(DVec3, f64)> {
         let body = self.body?;
         let r = self.role[i]?;
         let other = |s: usize, a: usize| {

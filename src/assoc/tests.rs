@@ -356,3 +356,78 @@ fn a_point_where_a_ball_of_its_colour_stood_at_the_start_is_not_reported() {
         assert_eq!(v.status, Status::Tracked, "{m}: {v:?}");
     }
 }
+
+/// The stage after a start on the T-pose, with the two hands placed by hand in this
+/// frame's checks: `near` and `far` of the cameras, both accepted, the elbows not (no
+/// segment to tell the hands apart), the left hand last seen in front of the right one
+/// and the two met just now.
+fn hands_parted(left_hand_at: DVec3, right_hand_at: DVec3) -> Rig {
+    let mut rig = Rig::new();
+    rig.step(&person(&tpose()));
+    assert!(rig.assoc.started());
+    let a = &mut rig.assoc;
+    let now = a.frame + 1;
+    a.front[2][5] = now;
+    a.met[2][5] = now;
+    a.met[5][2] = now;
+    for (m, at) in [(2, left_hand_at), (5, right_hand_at)] {
+        a.work[m].live = [true, true];
+        a.work[m].accepted = true;
+        a.work[m].est = Some(PointEstimate::seen(&rig.cal, at, a.params.pixel_sigma));
+    }
+    for m in [1, 4] {
+        a.work[m].accepted = false;
+        a.work[m].est = None;
+    }
+    rig
+}
+
+#[test]
+fn hands_that_parted_the_wrong_way_in_depth_are_exchanged() {
+    let cal = rig();
+    let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+    // In front of the chest, 20 cm apart along the view: the left hand was the near one.
+    let far = DVec3::new(0.0, 1.3, 0.2);
+    let near = far + (mid - far).normalize() * 0.2;
+    // The filters hold each other's balls: the left hand's point is the far ball.
+    let mut rig = hands_parted(far, near);
+    let before = [2, 5].map(|m| rig.left.views()[m].position);
+    rig.assoc
+        .check_depth_order(&mut rig.left, &mut rig.right, &rig.cal);
+    let w = &rig.assoc.work;
+    assert!(w[2].est.unwrap().x.distance(near) < 1e-9, "{:?}", w[2].est);
+    assert!(w[5].est.unwrap().x.distance(far) < 1e-9, "{:?}", w[5].est);
+    // The filters changed hands in the trackers too.
+    assert_eq!(rig.left.views()[2].position, before[1]);
+    assert_eq!(rig.left.views()[5].position, before[0]);
+    // Held the right way, nothing changes.
+    let mut rig = hands_parted(near, far);
+    rig.assoc
+        .check_depth_order(&mut rig.left, &mut rig.right, &rig.cal);
+    assert!(rig.assoc.work[2].est.unwrap().x.distance(near) < 1e-9);
+}
+
+#[test]
+fn a_depth_reversal_within_the_stereo_noise_or_against_a_segment_is_left_alone() {
+    let cal = rig();
+    let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+    let far = DVec3::new(0.0, 1.3, 0.2);
+    // 3 cm apart in depth: within a ball radius and the depths' noise at 320x240 (σ about
+    // 3 cm each there).
+    let near = far + (mid - far).normalize() * 0.03;
+    let mut rig = hands_parted(far, near);
+    rig.assoc
+        .check_depth_order(&mut rig.left, &mut rig.right, &rig.cal);
+    assert!(rig.assoc.work[2].est.unwrap().x.distance(far) < 1e-9);
+    // 20 cm apart, but the left elbow is seen where only the far ball is a forearm away.
+    let toward = (mid - far).normalize();
+    let near = far + toward * 0.2;
+    let mut rig = hands_parted(far, near);
+    let elbow = far - toward * 0.28;
+    let a = &mut rig.assoc;
+    a.work[1].accepted = true;
+    a.work[1].est = Some(PointEstimate::seen(&rig.cal, elbow, a.params.pixel_sigma));
+    rig.assoc
+        .check_depth_order(&mut rig.left, &mut rig.right, &rig.cal);
+    assert!(rig.assoc.work[2].est.unwrap().x.distance(far) < 1e-9);
+}
