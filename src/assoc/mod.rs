@@ -1045,10 +1045,10 @@ impl Assoc {
         cost
     }
 
-    /// Two same-colour arm markers that met, both accepted, whose points reverse the depth
-    /// order seen before they met: balls cannot pass through each other, so while their
-    /// images overlap the one in front stays in front. When the points put the one that was
-    /// behind clearly in front (by a ball radius plus the stereo uncertainty of the two
+    /// Two same-colour arm markers that met, both accepted and still within [`NEAR_M`] of
+    /// each other, whose points reverse the depth order seen before they met: balls cannot
+    /// pass through each other, so while their images overlap the one in front stays in
+    /// front. When the points put the one that was behind clearly in front (by a ball radius plus the stereo uncertainty of the two
     /// depths) and the crossed assignment fits both markers' segments too, the filters hold
     /// each other's balls (they parted the wrong way: a child's short forearms, two hands
     /// over the head, fit both ways): they are exchanged in both cameras, and the two
@@ -1083,6 +1083,10 @@ impl Assoc {
                 let (Some(a), Some(b)) = (wi.est, wj.est) else {
                     continue;
                 };
+                // Only as they part: farther apart, either may have gone round the other.
+                if a.x.distance(b.x) >= NEAR_M {
+                    continue;
+                }
                 let r = self.ball_radius_m(i).max(self.ball_radius_m(j));
                 let margin = r + STEREO_SIGMAS * a.sigma_depth.hypot(b.sigma_depth);
                 if a.x.distance(mid) - b.x.distance(mid) <= margin {
