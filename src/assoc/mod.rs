@@ -20,8 +20,9 @@
 //!    views disagree, or whose segments to its neighbours break the model, or that jumped
 //!    away from its own prediction, is not reported; the view at fault is found by
 //!    checking each view's ray alone against the neighbours and the prediction
-//!    ([`crate::body::best_on_ray`]), and dropped. A point where a ball of the marker's
-//!    colour stood in the room at the start is that ball, not the marker. Two same-colour
+//!    ([`crate::body::best_on_ray`]), and dropped. A point where a ball or a larger
+//!    region (a cushion, a poster) of the marker's colour stood in the room at the start
+//!    is that thing, not the marker; so is a view seen alone on its image. Two same-colour
 //!    markers whose views are swapped in one camera are swapped back when the crossed
 //!    pairing is the consistent one; two that met and parted with the depth order they
 //!    had before reversed (balls cannot pass through each other) are exchanged when the
@@ -227,7 +228,18 @@ const NEAR_M: f64 = 0.3;
 const FRONT_FRAMES: u64 = 45;
 
 /// Most known distractors kept (see [`Assoc::distractors`]).
-const MAX_DISTRACTORS: usize = 16;
+const MAX_DISTRACTORS: usize = 24;
+
+/// Something of a marker's colour that stood in the room at the start: a ball (radius 0:
+/// the marker's own size is allowed around it) or a larger region (a cushion, a poster;
+/// `radius_m` reaches its corners, `boxes` are its bounding boxes in the two views).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Distractor {
+    group: usize,
+    centre: DVec3,
+    radius_m: f64,
+    boxes: Option<[[i32; 4]; 2]>,
+}
 
 /// Nearest and farthest a marker may be from a camera, metres (one place for the start,
 /// the checks and `teach`).
@@ -312,8 +324,8 @@ pub struct Assoc {
     body: Option<BodyModel>,
     /// Colour group of each marker (as the trackers group them at the start).
     group: [usize; MAX_MARKERS],
-    /// Balls of a marker colour seen standing in the room at the start: `(group, centre)`.
-    distractors: HVec<(usize, DVec3), MAX_DISTRACTORS>,
+    /// Balls and larger regions of a marker colour seen standing in the room at the start.
+    distractors: HVec<Distractor, MAX_DISTRACTORS>,
     memory: [Memory; MAX_MARKERS],
     /// `front[i][j]`: the last frame (+1; 0 = never) marker `i` was seen in front of
     /// same-colour marker `j` while the two were near, both triangulated and apart. When
@@ -676,20 +688,36 @@ impl Assoc {
         };
         let cam = camera(cal, side);
         let r_m = self.ball_radius_m(i);
-        self.near_distractor(self.group[i], cam, px(p), r_m, view.radius.to_num())
+        self.near_distractor(self.group[i], side, cam, px(p), r_m, view.radius.to_num())
     }
 
-    /// Whether image point `q` of `cam` lies on the image of a known distractor of colour
-    /// group `g`: within its image radius for a ball of `r_m` metres, or `min_r_px`,
-    /// whichever is larger. One test for a tracked view ([`Assoc::on_distractor`]) and a
-    /// candidate region (`recover_single`).
-    fn near_distractor(&self, g: usize, cam: &Camera, q: DVec2, r_m: f64, min_r_px: f64) -> bool {
-        self.distractors.iter().any(|&(dg, x)| {
-            let z = cam.to_camera(x).z;
-            let Some(d) = cam.project(x).filter(|_| z > 0.0) else {
+    /// Whether image point `q` of camera `side` (`cam`) lies on the image of a known
+    /// distractor of colour group `g`: a ball's within its image radius for a ball of `r_m`
+    /// metres, or `min_r_px`, whichever is larger; a region's inside its box there. One
+    /// test for a tracked view ([`Assoc::on_distractor`]) and a candidate region
+    /// (`recover_single`).
+    fn near_distractor(
+        &self,
+        g: usize,
+        side: Side,
+        cam: &Camera,
+        q: DVec2,
+        r_m: f64,
+        min_r_px: f64,
+    ) -> bool {
+        self.distractors.iter().any(|d| {
+            if d.group != g {
+                return false;
+            }
+            if let Some(boxes) = d.boxes {
+                let [x0, y0, x1, y1] = boxes[side.index()].map(f64::from);
+                return (x0..=x1 + 1.0).contains(&q.x) && (y0..=y1 + 1.0).contains(&q.y);
+            }
+            let z = cam.to_camera(d.centre).z;
+            let Some(c) = cam.project(d.centre).filter(|_| z > 0.0) else {
                 return false;
             };
-            dg == g && q.distance(d) < (cam.fx * r_m / z).max(min_r_px)
+            q.distance(c) < (cam.fx * r_m / z).max(min_r_px)
         })
     }
 

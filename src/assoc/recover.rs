@@ -569,7 +569,7 @@ impl Assoc {
                     continue;
                 }
                 let centre = DVec2::new(b.cx.to_num(), b.cy.to_num());
-                if self.near_distractor(self.group[i], cam, centre, radius_m, 2.0) {
+                if self.near_distractor(self.group[i], side, cam, centre, radius_m, 2.0) {
                     continue;
                 }
                 if best.as_ref().is_none_or(|(c, ..)| cost < *c) {
@@ -696,13 +696,14 @@ impl Assoc {
         self.at_known_distractor(i, p.world, p.point.sigma_depth)
     }
 
-    /// Whether marker `i` at `at` (depth σ `sigma_depth`) is where a ball of its colour
-    /// stood in the room at the start (within [`DISTRACTOR_M`] plus the σ).
+    /// Whether marker `i` at `at` (depth σ `sigma_depth`) is where a ball or a region of
+    /// its colour stood in the room at the start (within [`DISTRACTOR_M`] plus the σ of a
+    /// ball's centre, or of a region's extent).
     pub(super) fn at_known_distractor(&self, i: usize, at: DVec3, sigma_depth: f64) -> bool {
         let g = self.group[i];
-        self.distractors
-            .iter()
-            .any(|&(dg, x)| dg == g && x.distance(at) <= DISTRACTOR_M + sigma_depth)
+        self.distractors.iter().any(|d| {
+            d.group == g && d.centre.distance(at) <= DISTRACTOR_M + d.radius_m + sigma_depth
+        })
     }
 
     /// Marker `i` is seen in `anchor` only: its region in the other view, along the

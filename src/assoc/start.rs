@@ -3,7 +3,7 @@
 use glam::DVec3;
 use heapless::Vec as HVec;
 
-use super::{Assoc, Memory, Work};
+use super::{Assoc, Distractor, Memory, Work};
 use crate::body::pairing::{self, Disk};
 use crate::body::tpose::{self, Candidate, Layout};
 use crate::body::{BodyModel, HUMAN};
@@ -14,6 +14,14 @@ use crate::track::{CameraTracker, Point, MAX_MARKERS};
 
 /// Most 3D candidates kept per colour group (the cheapest).
 pub(super) const MAX_CANDIDATES: usize = 32;
+
+/// A region of a marker's colour at the start with this many balls' area, not ball-shaped,
+/// is a distractor region (see [`Assoc::note_regions`]).
+const REGION_MIN_BALLS: f64 = 4.0;
+
+/// ...unless it reaches within this of a marker of the T-pose (the person's clothes),
+/// metres.
+const REGION_PERSON_M: f64 = 0.3;
 
 /// Between two frames of the confirmation, no marker's region may move more than this in
 /// either view: pixels plus a share of its radius.
@@ -203,15 +211,100 @@ impl Assoc {
                     .flatten()
                     .any(|(m, _)| m.group == c.group && (m.left == c.left || m.right == c.right));
                 if !used && c.cost < 1.0 && !self.distractors.is_full() {
-                    let _ = self.distractors.push((g, c.world));
+                    let _ = self.distractors.push(Distractor {
+                        group: g,
+                        centre: c.world,
+                        radius_m: 0.0,
+                        boxes: None,
+                    });
                 }
             }
         }
+        self.note_regions(left, right, cal, &found, groups);
         for i in 0..self.n {
             self.group[i] = left.group_of(i).unwrap_or(0);
         }
         self.body = BodyModel::median(&self.start.models);
         self.started = true;
+    }
+
+    /// The large regions of the markers' colours at the start (a cushion, a poster, a rug:
+    /// not ball-shaped, at least [`REGION_MIN_BALLS`] balls' area), paired across the views
+    /// by their centroids, are distractors with the extent of their boxes: a point inside
+    /// one later is the region, not the marker (a filter that slid onto a cushion's corner
+    /// as the hand passed in front of it sees a ball-sized patch of its colour in both
+    /// views). A region near the T-pose (the person's clothes) is not one.
+    fn note_regions(
+        &mut self,
+        left: &CameraTracker,
+        right: &CameraTracker,
+        cal: &StereoCalibration,
+        found: &[Option<(Candidate, f64)>; MAX_MARKERS],
+        groups: usize,
+    ) {
+        let big = |b: &Blob, ball_px: f64| {
+            !b.is_marker_like()
+                && f64::from(b.area) >= REGION_MIN_BALLS * std::f64::consts::PI * ball_px * ball_px
+        };
+        for g in 0..groups {
+            // The markers' image radius at the start in each view.
+            let mut ball_px = [0.0f64; 2];
+            let mut count = 0.0;
+            for (c, _) in found
+                .iter()
+                .flatten()
+                .filter(|(c, _)| c.group as usize == g)
+            {
+                ball_px[0] += blob_radius_px(&left.blobs(g)[c.left as usize]);
+                ball_px[1] += blob_radius_px(&right.blobs(g)[c.right as usize]);
+                count += 1.0;
+            }
+            if count == 0.0 {
+                continue;
+            }
+            let ball_px = ball_px.map(|r| r / count);
+            for lb in left.blobs(g).iter().filter(|b| big(b, ball_px[0])) {
+                // Its pair: the big right region whose centroid triangulates best.
+                let half_h = f64::from(lb.max_y - lb.min_y + 1) / 2.0;
+                let best = right
+                    .blobs(g)
+                    .iter()
+                    .filter(|b| big(b, ball_px[1]))
+                    .filter_map(|rb| {
+                        let t = cal
+                            .triangulate(
+                                super::px(lb.centre()),
+                                super::px(rb.centre()),
+                                half_h.max(self.pairing_limit_px()),
+                            )
+                            .ok()?;
+                        super::in_depth_range(cal, t.point)?;
+                        Some((t.reprojection_px, rb, t.point))
+                    })
+                    .min_by(|a, b| a.0.total_cmp(&b.0));
+                let Some((_, rb, x)) = best else { continue };
+                // Half its box's diagonal, in metres at its depth, the larger of the views.
+                let reach = |b: &Blob, cam: &crate::stereo::Camera| {
+                    let (w, h) = (b.max_x - b.min_x + 1, b.max_y - b.min_y + 1);
+                    0.5 * f64::from(w).hypot(f64::from(h)) * cam.to_camera(x).z / cam.fx
+                };
+                let radius_m = reach(lb, &cal.left).max(reach(rb, &cal.right));
+                let on_person = found
+                    .iter()
+                    .flatten()
+                    .any(|(c, _)| c.world.distance(x) < radius_m + REGION_PERSON_M);
+                if on_person || self.distractors.is_full() {
+                    continue;
+                }
+                let bbox = |b: &Blob| [b.min_x, b.min_y, b.max_x, b.max_y];
+                let _ = self.distractors.push(Distractor {
+                    group: g,
+                    centre: x,
+                    radius_m,
+                    boxes: Some([bbox(lb), bbox(rb)]),
+                });
+            }
+        }
     }
 
     /// The segment lengths of a layout. A segment whose marker was left out takes the

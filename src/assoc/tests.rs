@@ -46,8 +46,30 @@ fn specs() -> Vec<MarkerSpec> {
 
 /// A grey frame with the balls (world centre, colour), nearest drawn last.
 fn render(cam: &Camera, balls: &[(DVec3, [u8; 3])]) -> Vec<u8> {
+    render_with(cam, balls, &[])
+}
+
+/// [`render`] over flat squares facing the camera (world centre, half side in metres,
+/// colour): a cushion, a poster.
+fn render_with(
+    cam: &Camera,
+    balls: &[(DVec3, [u8; 3])],
+    squares: &[(DVec3, f64, [u8; 3])],
+) -> Vec<u8> {
     let grey = rgb_to_ycbcr([112, 114, 118]);
     let mut px = vec![grey; (W * H) as usize];
+    for &(c, half, rgb) in squares {
+        let Some(p) = cam.project(c) else { continue };
+        let h = cam.fx * half / cam.to_camera(c).z;
+        let col = rgb_to_ycbcr(rgb);
+        for y in 0..H {
+            for x in 0..W {
+                if (x as f64 - p.x).abs() <= h && (y as f64 - p.y).abs() <= h {
+                    px[(y * W + x) as usize] = col;
+                }
+            }
+        }
+    }
     let mut order: Vec<&(DVec3, [u8; 3])> = balls.iter().collect();
     order.sort_by(|a, b| cam.to_camera(b.0).z.total_cmp(&cam.to_camera(a.0).z));
     for &(c, rgb) in order {
@@ -430,4 +452,68 @@ fn a_depth_reversal_within_the_stereo_noise_or_against_a_segment_is_left_alone()
     rig.assoc
         .check_depth_order(&mut rig.left, &mut rig.right, &rig.cal);
     assert!(rig.assoc.work[2].est.unwrap().x.distance(far) < 1e-9);
+}
+
+#[test]
+fn a_region_of_a_marker_colour_in_the_room_at_the_start_is_a_distractor() {
+    let mut rig = Rig::new();
+    // A hand-coloured cushion, 30 cm square, on a sofa 0.8 m behind the person and below
+    // the right hand; a red shirt-sized patch at the chest (the person's clothes).
+    let cushion = DVec3::new(-1.0, 0.9, -0.8);
+    let shirt = DVec3::new(0.0, 1.2, 0.05);
+    let squares = [(cushion, 0.15, BLUE), (shirt, 0.12, RED)];
+    let balls = person(&tpose());
+    let (lb, rb) = (
+        render_with(&rig.cal.left, &balls, &squares),
+        render_with(&rig.cal.right, &balls, &squares),
+    );
+    let lf = YuyvFrame::new_checked(&lb[..], W, H).unwrap();
+    let rf = YuyvFrame::new_checked(&rb[..], W, H).unwrap();
+    rig.left.track_phase(&lf);
+    rig.right.track_phase(&rf);
+    rig.assoc.step(
+        &mut rig.left,
+        &mut rig.right,
+        Some(&lf),
+        Some(&rf),
+        &rig.cal,
+    );
+    assert!(rig.assoc.started());
+    let regions: Vec<Distractor> = rig
+        .assoc
+        .distractors
+        .iter()
+        .copied()
+        .filter(|d| d.boxes.is_some())
+        .collect();
+    // The cushion only: the shirt touches the T-pose.
+    assert_eq!(regions.len(), 1, "{regions:?}");
+    let d = regions[0];
+    assert_eq!(d.group, rig.assoc.group[5]);
+    assert!(d.centre.distance(cushion) < 0.1, "{d:?}");
+    // A point at its corner is the cushion; a hand 0.6 m in front of it is not.
+    let corner = cushion + DVec3::new(0.14, 0.14, 0.0);
+    assert!(rig.assoc.at_known_distractor(5, corner, 0.0));
+    assert!(!rig
+        .assoc
+        .at_known_distractor(5, corner + DVec3::new(0.0, 0.0, 0.6), 0.0));
+    // A marker of another colour is not on it.
+    assert!(!rig.assoc.at_known_distractor(0, corner, 0.0));
+    // In the images: a view inside its box is on it, one beside it is not.
+    let q = rig
+        .cal
+        .right
+        .project(cushion + DVec3::new(0.1, 0.1, 0.0))
+        .unwrap();
+    assert!(rig
+        .assoc
+        .near_distractor(d.group, Side::Right, &rig.cal.right, q, BALL, 1.0));
+    let beside = rig
+        .cal
+        .right
+        .project(cushion + DVec3::new(0.4, 0.0, 0.0))
+        .unwrap();
+    assert!(!rig
+        .assoc
+        .near_distractor(d.group, Side::Right, &rig.cal.right, beside, BALL, 1.0));
 }
