@@ -29,8 +29,9 @@
 //!    crossed way fits their segments too. A view tracked alone is checked the same way;
 //! 3. **recovers** lost views by geometry: along the epipolar line of the other view when
 //!    it is tracked, else at stereo pairs of regions near the body's prediction, always
-//!    within the segment lengths of tracked neighbours, in a window around the prediction
-//!    when there is one. Same-colour markers are assigned jointly: a lost one may take the
+//!    within the segment lengths of tracked neighbours (a neighbour accepted with no
+//!    segment of its own checked only ranks the candidates: it may be the one on the
+//!    wrong ball), in a window around the prediction when there is one. Same-colour markers are assigned jointly: a lost one may take the
 //!    ball a sibling is on when a free ball fits the sibling (two hands that parted, the
 //!    front one's filter having followed the other's ball). Two same-colour markers whose
 //!    views touched lately are given their two balls both ways, scored by their segments
@@ -302,6 +303,9 @@ struct Work {
     reason: Option<Reason>,
     /// Found this frame by a respawn.
     respawned: bool,
+    /// Accepted by [`Assoc::check_body`] with no segment of its own checked (no neighbour
+    /// along the arm in 3D): a recovery does not take it as a hard constraint.
+    unchecked: bool,
     /// The view sits on a nearer same-colour sibling's ball (see [`Assoc::check_hidden`]):
     /// its filter follows on, but it is not reported.
     covered: [bool; 2],
@@ -938,6 +942,11 @@ impl Assoc {
             }
             if keep & (1 << r) != 0 {
                 self.work[i].accepted = true;
+                // No segment of its own was checked: its place is its stereo alone.
+                self.work[i].unchecked = !SEGMENTS.iter().any(|seg| {
+                    (seg.a == r && keep & (1 << seg.b) != 0)
+                        || (seg.b == r && keep & (1 << seg.a) != 0)
+                });
             } else {
                 self.work[i].reason = Some(Reason::Body);
             }
@@ -970,6 +979,23 @@ impl Assoc {
 
     /// The segment shells around marker `i`'s accepted neighbours, and its prediction.
     fn constraints(&self, i: usize) -> (HVec<Shell, 3>, Option<Near>) {
+        self.constraints_where(i, |_| true)
+    }
+
+    /// [`Assoc::constraints`] from the neighbours whose own segments were checked (or,
+    /// `checked = false`, from the others only, without the prediction).
+    fn constraints_checked(&self, i: usize, checked: bool) -> (HVec<Shell, 3>, Option<Near>) {
+        let (shells, near) = self.constraints_where(i, |unchecked| unchecked != checked);
+        (shells, near.filter(|_| checked))
+    }
+
+    /// The shells of the accepted neighbours whose `unchecked` flag passes `keep`, and the
+    /// prediction.
+    fn constraints_where(
+        &self,
+        i: usize,
+        keep: impl Fn(bool) -> bool,
+    ) -> (HVec<Shell, 3>, Option<Near>) {
         let mut shells = HVec::new();
         if let (Some(body), Some(r)) = (self.body, self.role[i]) {
             for (s, seg) in SEGMENTS.iter().enumerate() {
@@ -981,7 +1007,7 @@ impl Assoc {
                     continue;
                 };
                 let Some(j) = self.arm[other] else { continue };
-                if !self.work[j].accepted {
+                if !self.work[j].accepted || !keep(self.work[j].unchecked) {
                     continue;
                 }
                 let Some(e) = self.work[j].est else { continue };

@@ -28,6 +28,10 @@ const DISTRACTOR_M: f64 = 0.05;
 const REACH_M: f64 = 0.12;
 const REACH_PER_FRAME_M: f64 = 0.1;
 
+/// Most a segment to a neighbour accepted on its stereo alone adds to a recovery
+/// candidate's cost (see [`Assoc::fit`]).
+const UNCHECKED_COST_MAX: f64 = 4.0;
+
 /// Passes over the lost markers per frame: a marker found in one pass gives its
 /// neighbours a segment to be checked against in the next.
 const PASSES: usize = 3;
@@ -651,7 +655,7 @@ impl Assoc {
 
     /// How well a pairing fits marker `i`: `None` if its size, a segment to an accepted
     /// neighbour or its prediction rules it out, else the total cost.
-    fn fit(&self, i: usize, p: &Pairing) -> Option<f64> {
+    pub(super) fn fit(&self, i: usize, p: &Pairing) -> Option<f64> {
         let mut cost = p.cost;
         let own = self.memory[i].radius_m;
         if own > 0.0 {
@@ -675,8 +679,15 @@ impl Assoc {
                 return None;
             }
         }
-        let (shells, near) = self.constraints(i);
+        // A neighbour accepted on its stereo alone ranks the candidates but rules none out:
+        // it may be the one on the wrong ball.
+        let (shells, near) = self.constraints_checked(i, true);
         cost += constraint_cost(&p.point, &shells, None, 1.0)?;
+        let (soft, _) = self.constraints_checked(i, false);
+        for s in &soft {
+            cost += constraint_cost(&p.point, core::slice::from_ref(s), None, f64::INFINITY)
+                .map_or(UNCHECKED_COST_MAX, |c| c.min(UNCHECKED_COST_MAX));
+        }
         if let Some(n) = near {
             // With a segment to a neighbour the prediction only ranks the candidates (a
             // biased track before the loss may have given it a wrong velocity); alone it

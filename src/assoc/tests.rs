@@ -6,6 +6,7 @@ use glam::DVec3;
 use super::*;
 use crate::color::rgb_to_ycbcr;
 use crate::track::params::MarkerParams;
+use start::Pairing;
 
 const W: u32 = 320;
 const H: u32 = 240;
@@ -516,4 +517,46 @@ fn a_region_of_a_marker_colour_in_the_room_at_the_start_is_a_distractor() {
     assert!(!rig
         .assoc
         .near_distractor(d.group, Side::Right, &rig.cal.right, beside, BALL, 1.0));
+}
+
+#[test]
+fn a_hand_accepted_with_no_segment_checked_does_not_rule_out_its_elbow() {
+    let mut rig = Rig::new();
+    rig.step(&person(&tpose()));
+    assert!(rig.assoc.started());
+    // The left elbow is lost; the left hand's point is 35 cm above the hand (its filter
+    // on another ball), accepted on its stereo alone: no segment of its own was checked.
+    let wrong = tpose()[2] + DVec3::new(0.0, 0.35, 0.0);
+    let a = &mut rig.assoc;
+    for m in 0..6 {
+        a.work[m].accepted = m != 1;
+        a.work[m].est = (m != 1).then(|| {
+            let at = if m == 2 { wrong } else { tpose()[m] };
+            PointEstimate::seen(&rig.cal, at, a.params.pixel_sigma)
+        });
+    }
+    a.work[1].live = [false, false];
+    a.work[2].unchecked = true;
+    // The elbow's ball where it is: a forearm from the shoulder, not from that hand.
+    let at = tpose()[1];
+    let p = Pairing {
+        world: at,
+        point: PointEstimate::seen(&rig.cal, at, a.params.pixel_sigma),
+        reprojection_px: 0.0,
+        radius_m: a.memory[1].radius_m,
+        cost: 0.0,
+    };
+    let free = a.fit(1, &p).expect("the shoulder's segment alone decides");
+    // The wrong hand still ranks it: it costs more than with the hand where it belongs.
+    a.work[2].est = Some(PointEstimate::seen(
+        &rig.cal,
+        tpose()[2],
+        a.params.pixel_sigma,
+    ));
+    let fitting = a.fit(1, &p).unwrap();
+    assert!(free > fitting, "{free} vs {fitting}");
+    // Had the hand's own segment been checked, it would rule the elbow out.
+    a.work[2].est = Some(PointEstimate::seen(&rig.cal, wrong, a.params.pixel_sigma));
+    a.work[2].unchecked = false;
+    assert!(a.fit(1, &p).is_none());
 }
