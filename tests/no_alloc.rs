@@ -147,16 +147,19 @@ fn overlay_dumps_and_plot_samples_allocate_nothing_per_frame() {
     run.finish().unwrap();
 }
 
-/// From the first frame on a furnished room at 320x240: the T-pose search over both views
-/// (with the room's distractors as candidates), the start, every frame's validation with
-/// its rejections, and the epipolar and arm-model recoveries allocate nothing either.
+/// From the first frame of the dance at 320x240 (a furnished room with distractors,
+/// crossings and occlusions): the T-pose search over both views (with the room's
+/// distractors as candidates), the start, every frame's validation with its rejections,
+/// and the epipolar and arm-model recoveries allocate nothing either. (The room preset
+/// alone no longer has a rejection in its first frames since the trackers keep off the
+/// still balls of their colour.)
 #[test]
 fn start_validation_and_recovery_allocate_nothing() {
-    let dir = common::temp_dir("no-alloc-room");
-    let spec = scene::preset("room")
-        .expect("room preset")
+    let dir = common::temp_dir("no-alloc-dance");
+    let spec = scene::preset("dance")
+        .expect("dance preset")
         .with_size(320, 240)
-        .with_frames(120);
+        .with_frames(450);
     let config = scene::write_recording(&spec, &dir).unwrap();
     let mut run = Run::start(&TrackOptions::new(config), &mut std::io::sink()).unwrap();
     ON.with(|on| on.set(true));
@@ -178,7 +181,7 @@ fn start_validation_and_recovery_allocate_nothing() {
          {rejected} rejected marker-frames, {allocations} allocations",
         s.started_at
     );
-    assert_eq!(frames, 120);
+    assert_eq!(frames, 450);
     assert!(s.started_at.is_some(), "the T-pose was never found");
     assert!(
         recoveries >= 1 && rejected >= 1,

@@ -221,6 +221,19 @@ impl Assoc {
             }
         }
         self.note_regions(left, right, cal, &found, groups);
+        // The balls' images: the trackers' same-colour restriction keeps off them.
+        for (t, cam) in [(&mut *left, &cal.left), (&mut *right, &cal.right)] {
+            let mut fixed: HVec<(usize, Point), { crate::track::MAX_FIXED }> = HVec::new();
+            for d in self.distractors.iter().filter(|d| d.boxes.is_none()) {
+                if let Some(q) = cam
+                    .project(d.centre)
+                    .filter(|_| cam.to_camera(d.centre).z > 0.0)
+                {
+                    let _ = fixed.push((d.group, Point::from_f64(q.x, q.y)));
+                }
+            }
+            t.set_fixed(&fixed);
+        }
         for i in 0..self.n {
             self.group[i] = left.group_of(i).unwrap_or(0);
         }

@@ -7,7 +7,9 @@ use rand_pcg::Pcg32;
 
 use super::follow::Sample;
 use super::noise::noise4;
-use super::{CameraTracker, MarkerState, MarkerTrack, MarkerView, Point, MAX_MARKERS, Q8};
+use super::{
+    CameraTracker, MarkerState, MarkerTrack, MarkerView, Point, MAX_FIXED, MAX_MARKERS, Q8,
+};
 use crate::color::RegionTable;
 use crate::frame::YuyvFrame;
 
@@ -27,6 +29,7 @@ impl CameraTracker {
             rng,
             groups,
             table,
+            fixed,
             ..
         } = self;
         let m = &mut markers[i];
@@ -41,8 +44,9 @@ impl CameraTracker {
             };
             return;
         };
-        // Previous positions of same-colour siblings (paper 2.3).
-        let mut siblings: HVec<Point, MAX_MARKERS> = HVec::new();
+        // Previous positions of same-colour siblings (paper 2.3), then the still balls of
+        // the colour (they restrict alike but do not crowd the noise).
+        let mut siblings: HVec<Point, { MAX_MARKERS + MAX_FIXED }> = HVec::new();
         if m.p.same_color_restriction {
             for &j in groups[m.group].members.iter() {
                 if j != i {
@@ -52,13 +56,21 @@ impl CameraTracker {
                 }
             }
         }
+        let moving = siblings.len();
+        if m.p.same_color_restriction {
+            for &(g, p) in fixed.iter() {
+                if g == m.group {
+                    let _ = siblings.push(p);
+                }
+            }
+        }
 
         let mut sum: u64 = 0;
         let mut low = 0usize;
         // The prediction: the particles' mean after the motion step, before the colours
         // weigh them.
         let (mut px_sum, mut py_sum) = (0i64, 0i64);
-        let (pos_noise, vel_noise) = m.noise_beside(own, &siblings);
+        let (pos_noise, vel_noise) = m.noise_beside(own, &siblings[..moving]);
         for (pt, w) in m.particles.iter_mut().zip(m.weights.iter_mut()) {
             if predict {
                 let [nx, ny, nvx, nvy] = noise4(rng, pos_noise, vel_noise);
