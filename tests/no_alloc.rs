@@ -147,19 +147,18 @@ fn overlay_dumps_and_plot_samples_allocate_nothing_per_frame() {
     run.finish().unwrap();
 }
 
-/// From the first frame of the dance at 320x240 (a furnished room with distractors,
-/// crossings and occlusions): the T-pose search over both views (with the room's
-/// distractors as candidates), the start, every frame's validation with its rejections,
-/// and the epipolar and arm-model recoveries allocate nothing either. (The room preset
-/// alone no longer has a rejection in its first frames since the trackers keep off the
-/// still balls of their colour.)
+/// From the first frame of the crossing at 320x240 (a furnished room with distractors,
+/// the hands crossing): the T-pose search over both views (with the room's distractors as
+/// candidates), the start, every frame's validation with its rejections, and the epipolar
+/// and arm-model recoveries allocate nothing either. (The room preset's first frames no
+/// longer have a rejection since the trackers keep off the still balls of their colour.)
 #[test]
 fn start_validation_and_recovery_allocate_nothing() {
-    let dir = common::temp_dir("no-alloc-dance");
-    let spec = scene::preset("dance")
-        .expect("dance preset")
+    let dir = common::temp_dir("no-alloc-crossing");
+    let spec = scene::preset("crossing")
+        .expect("crossing preset")
         .with_size(320, 240)
-        .with_frames(450);
+        .with_frames(120);
     let config = scene::write_recording(&spec, &dir).unwrap();
     let mut run = Run::start(&TrackOptions::new(config), &mut std::io::sink()).unwrap();
     ON.with(|on| on.set(true));
@@ -181,7 +180,7 @@ fn start_validation_and_recovery_allocate_nothing() {
          {rejected} rejected marker-frames, {allocations} allocations",
         s.started_at
     );
-    assert_eq!(frames, 450);
+    assert_eq!(frames, 120);
     assert!(s.started_at.is_some(), "the T-pose was never found");
     assert!(
         recoveries >= 1 && rejected >= 1,
