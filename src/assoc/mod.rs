@@ -27,19 +27,20 @@
 //!    pairing is the consistent one; two that met and parted with the depth order they
 //!    had before reversed (balls cannot pass through each other) are exchanged when the
 //!    crossed way fits their segments too. A view tracked alone is checked the same way;
-//! 3. **recovers** lost views by geometry: along the epipolar line of the other view when
-//!    it is tracked, else at stereo pairs of regions near the body's prediction, always
-//!    within the segment lengths of tracked neighbours (a neighbour accepted with no
-//!    segment of its own checked only ranks the candidates: it may be the one on the
-//!    wrong ball), in a window around the prediction when there is one. Same-colour markers are assigned jointly: a lost one may take the
-//!    ball a sibling is on when a free ball fits the sibling (two hands that parted, the
-//!    front one's filter having followed the other's ball). Two same-colour markers whose
-//!    views touched lately are given their two balls both ways, scored by their segments
-//!    alone, and exchange them when only the crossed way fits (`parted`: the filters'
-//!    own tracks carry no identity after the meeting). A marker one camera cannot see
-//!    is recovered in the other alone when its ray fits the body and a fresh prediction
-//!    and no same-colour sibling is unplaced; a hand whose elbow is seen by one camera
-//!    only is tried within reach of its shoulder.
+//! 3. **recovers** lost views by geometry: along the epipolar line of the other view
+//!    when it is tracked, else at stereo pairs of regions near the body's prediction,
+//!    always within the segment lengths of tracked neighbours (a neighbour accepted with
+//!    no segment of its own checked only ranks the candidates: it may be the one on the
+//!    wrong ball), in a window around the prediction when there is one. Same-colour
+//!    markers are assigned jointly: a lost one may take the ball a sibling is on when a
+//!    free ball fits the sibling (two hands that parted, the front one's filter having
+//!    followed the other's ball). Two same-colour markers whose views touched lately are
+//!    given their two balls both ways, scored by their segments alone, and exchange them
+//!    when only the crossed way fits (`parted`: the filters' own tracks carry no identity
+//!    after the meeting). A marker one camera cannot see is recovered in the other alone
+//!    when its ray fits the body and a fresh prediction and no same-colour sibling is
+//!    unplaced; a hand whose elbow is seen by one camera only is tried within reach of its
+//!    shoulder.
 //!
 //! Its verdict per marker ([`Verdict`]: tracked, one view, lost, rejected and why) is
 //! what the pipeline reports: a view is output only when it passed. Unknown is honest; a
@@ -1102,11 +1103,11 @@ impl Assoc {
     /// Two same-colour arm markers that met, both accepted and still within [`NEAR_M`] of
     /// each other, whose points reverse the depth order seen before they met: balls cannot
     /// pass through each other, so while their images overlap the one in front stays in
-    /// front. When the points put the one that was behind clearly in front (by a ball radius plus the stereo uncertainty of the two
-    /// depths) and the crossed assignment fits both markers' segments too, the filters hold
-    /// each other's balls (they parted the wrong way: a child's short forearms, two hands
-    /// over the head, fit both ways): they are exchanged in both cameras, and the two
-    /// tracks' motion with them.
+    /// front. When the points put the one that was behind clearly in front (by a ball
+    /// radius plus the stereo uncertainty of the two depths) and the crossed assignment
+    /// fits both markers' segments too, the filters hold each other's balls (they parted
+    /// the wrong way: a child's short forearms, two hands over the head, fit both ways):
+    /// they are exchanged in both cameras, and the two tracks' motion with them.
     fn check_depth_order(
         &mut self,
         left: &mut CameraTracker,
@@ -1124,10 +1125,8 @@ impl Assoc {
                     || self.role[i].is_none()
                     || self.role[j].is_none()
                     || !self.met_recently(i, j)
+                    || !self.in_front(i, j)
                 {
-                    continue;
-                }
-                if !self.in_front(i, j) {
                     continue;
                 }
                 let (wi, wj) = (self.work[i], self.work[j]);
