@@ -225,10 +225,8 @@ impl Assoc {
         for (t, cam) in [(&mut *left, &cal.left), (&mut *right, &cal.right)] {
             let mut fixed: HVec<(usize, Point), { crate::track::MAX_FIXED }> = HVec::new();
             for d in self.distractors.iter().filter(|d| d.boxes.is_none()) {
-                if let Some(q) = cam
-                    .project(d.centre)
-                    .filter(|_| cam.to_camera(d.centre).z > 0.0)
-                {
+                // `project` is `None` behind the camera.
+                if let Some(q) = cam.project(d.centre) {
                     let _ = fixed.push((d.group, Point::from_f64(q.x, q.y)));
                 }
             }

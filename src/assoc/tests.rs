@@ -405,13 +405,20 @@ fn hands_parted(left_hand_at: DVec3, right_hand_at: DVec3) -> Rig {
     rig
 }
 
-#[test]
-fn hands_that_parted_the_wrong_way_in_depth_are_exchanged() {
+/// A hand's place in front of the chest, and the unit direction from it toward the
+/// cameras' midpoint (a second ball along it is in front of the first).
+fn in_front_of_the_chest() -> (DVec3, DVec3) {
     let cal = rig();
     let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
-    // In front of the chest, 20 cm apart along the view: the left hand was the near one.
     let far = DVec3::new(0.0, 1.3, 0.2);
-    let near = far + (mid - far).normalize() * 0.2;
+    (far, (mid - far).normalize())
+}
+
+#[test]
+fn hands_that_parted_the_wrong_way_in_depth_are_exchanged() {
+    // 20 cm apart along the view: the left hand was the near one.
+    let (far, toward) = in_front_of_the_chest();
+    let near = far + toward * 0.2;
     // The filters hold each other's balls: the left hand's point is the far ball.
     let mut rig = hands_parted(far, near);
     let before = [2, 5].map(|m| rig.left.views()[m].position);
@@ -432,18 +439,15 @@ fn hands_that_parted_the_wrong_way_in_depth_are_exchanged() {
 
 #[test]
 fn a_depth_reversal_within_the_stereo_noise_or_against_a_segment_is_left_alone() {
-    let cal = rig();
-    let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
-    let far = DVec3::new(0.0, 1.3, 0.2);
+    let (far, toward) = in_front_of_the_chest();
     // 3 cm apart in depth: within a ball radius and the depths' noise at 320x240 (σ about
     // 3 cm each there).
-    let near = far + (mid - far).normalize() * 0.03;
+    let near = far + toward * 0.03;
     let mut rig = hands_parted(far, near);
     rig.assoc
         .check_depth_order(&mut rig.left, &mut rig.right, &rig.cal);
     assert!(rig.assoc.work[2].est.unwrap().x.distance(far) < 1e-9);
     // 20 cm apart, but the left elbow is seen where only the far ball is a forearm away.
-    let toward = (mid - far).normalize();
     let near = far + toward * 0.2;
     let mut rig = hands_parted(far, near);
     let elbow = far - toward * 0.28;

@@ -47,6 +47,7 @@ impl CameraTracker {
         // Previous positions of same-colour siblings (paper 2.3), then the still balls of
         // the colour (they restrict alike but do not crowd the noise).
         let mut siblings: HVec<Point, { MAX_MARKERS + MAX_FIXED }> = HVec::new();
+        let mut moving = 0;
         if m.p.same_color_restriction {
             for &j in groups[m.group].members.iter() {
                 if j != i {
@@ -55,9 +56,7 @@ impl CameraTracker {
                     }
                 }
             }
-        }
-        let moving = siblings.len();
-        if m.p.same_color_restriction {
+            moving = siblings.len();
             for &(g, p) in fixed.iter() {
                 if g == m.group {
                     let _ = siblings.push(p);
