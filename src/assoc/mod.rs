@@ -13,9 +13,10 @@
 //!    depth, region size against the ball's image size at that depth), the T-pose search
 //!    ([`crate::body::tpose`]) picks the assignment of all markers at once; it starts at
 //!    once when exactly one assignment passes every check, else when the same one is found
-//!    [`AssocParams::confirm_frames`] frames in a row. The segment lengths (the median over
-//!    the start and the first [`MODEL_FRAMES`] frames with every arm marker in 3D) are
-//!    this person's [`BodyModel`];
+//!    [`AssocParams::confirm_frames`] frames in a row. The segment lengths are this
+//!    person's [`BodyModel`]: measured at the start, then each segment's median over the
+//!    first [`MODEL_FRAMES`] frames in which both its markers show their whole ball in
+//!    both views (a partly hidden ball's centre is off toward its visible part);
 //! 2. **validates** every frame: each marker's two views are triangulated; a marker whose
 //!    views disagree, or whose segments to its neighbours break the model, or that jumped
 //!    away from its own prediction, is not reported; the view at fault is found by
@@ -189,9 +190,23 @@ impl Verdict {
     };
 }
 
-/// The body model is the median of the lengths measured at the start and in this many
-/// more frames with all six arm markers in 3D.
-pub const MODEL_FRAMES: u32 = 15;
+/// The body model: the lengths measured at the start, then each segment's median over the
+/// first this many frames after it in which both its markers show their whole ball in
+/// both views (see [`Assoc::refine_model`]).
+pub const MODEL_FRAMES: usize = 15;
+
+/// ...once a segment has this many such measurements.
+const MODEL_MIN_FRAMES: usize = 5;
+
+/// A view shows its whole ball when its ball radius (image radius × depth / focal length)
+/// is at least this share of the median over the arm markers' views (every marker is the
+/// same ball): a ball half hidden images 0.71 of its radius, and its centre sits 0.42 of a
+/// radius toward its visible half, enough to put a forearm 9 cm off its length at
+/// 320x240.
+const WHOLE_SHARE: f64 = 0.8;
+
+/// [`whole_balls`] needs this many views to tell.
+const WHOLE_MIN_VIEWS: usize = 4;
 
 /// Frames a marker's last 3D position predicts it (with its velocity) for the checks.
 const PREDICT_FRAMES: u64 = 20;
@@ -1350,7 +1365,7 @@ impl Assoc {
         }
         self.note_depth_order(cal);
         self.note_meetings(left, right);
-        self.refine_model();
+        self.refine_model(left, right, cal);
     }
 
     /// Records which of two near same-colour markers is in front (see `front`).
@@ -1410,23 +1425,49 @@ impl Assoc {
         a > b && self.frame + 1 - a <= FRONT_FRAMES
     }
 
-    /// The first frames after the start measure the segments again (the start may have
-    /// been one frame).
-    fn refine_model(&mut self) {
-        if self.start.refined >= MODEL_FRAMES || self.body.is_none() {
-            return;
-        }
+    /// The frames after the start measure the segments again (the start may have been one
+    /// frame, with a ball partly hidden): a segment is measured in a frame when both its
+    /// markers are in 3D with their whole ball in both views ([`whole_balls`]); from
+    /// [`MODEL_MIN_FRAMES`] such measurements on, its length is their median, and after
+    /// [`MODEL_FRAMES`] it stays. A partly hidden ball's centre sits toward its visible
+    /// part: measured from it, a child's forearm behind a pole at the T-pose was 9 cm too
+    /// long for the whole run, and the other elbow's ball then fitted it.
+    fn refine_model(
+        &mut self,
+        left: &CameraTracker,
+        right: &CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        let Some(mut body) = self.body else { return };
         let pts = self.arm.map(|i| i.and_then(|i| self.verdicts[i].world));
-        if pts.iter().any(Option::is_none) {
+        let radii = self.arm.map(|i| {
+            let i = i?;
+            let x = self.verdicts[i].world?;
+            let r = |t: &CameraTracker, cam: &Camera| {
+                t.views()[i].radius.to_num::<f64>() * cam.to_camera(x).z / cam.fx
+            };
+            Some([r(left, &cal.left), r(right, &cal.right)])
+        });
+        let Some(whole) = whole_balls(&radii) else {
             return;
+        };
+        for (s, seg) in SEGMENTS.iter().enumerate() {
+            let samples = &mut self.start.samples[s];
+            if samples.is_full() || !(whole[seg.a] && whole[seg.b]) {
+                continue;
+            }
+            let (Some(a), Some(b)) = (pts[seg.a], pts[seg.b]) else {
+                continue;
+            };
+            let _ = samples.push(a.distance(b));
+            if samples.len() >= MODEL_MIN_FRAMES {
+                let mut sorted = [0.0f64; MODEL_FRAMES];
+                let sorted = &mut sorted[..samples.len()];
+                sorted.copy_from_slice(samples);
+                body.lengths[s] = median(sorted);
+            }
         }
-        let pts = pts.map(|p| p.unwrap_or(DVec3::ZERO));
-        if self.start.models.is_full() {
-            self.start.models.remove(0);
-        }
-        let _ = self.start.models.push(BodyModel::measure(&pts));
-        self.body = BodyModel::median(&self.start.models);
-        self.start.refined += 1;
+        self.body = Some(body);
     }
 
     /// A triangulated point of marker `i` this frame: its position and velocity.
@@ -1486,6 +1527,35 @@ fn subset_fits(
         cost += r * r;
     }
     Some((checked, cost))
+}
+
+/// Which arm markers ([`crate::body::ARM_MARKERS`] order) show their whole ball in both
+/// views, from their ball radii in the two views (metres, image radius × depth / focal
+/// length): both at least [`WHOLE_SHARE`] of the median of all of them. `None` with fewer
+/// than [`WHOLE_MIN_VIEWS`] views to take the median of.
+fn whole_balls(radii: &[Option<[f64; 2]>; 6]) -> Option<[bool; 6]> {
+    let mut all = [0.0f64; 12];
+    let mut n = 0;
+    for r in radii.iter().flatten().flatten() {
+        all[n] = *r;
+        n += 1;
+    }
+    if n < WHOLE_MIN_VIEWS {
+        return None;
+    }
+    let median = median(&mut all[..n]);
+    Some(radii.map(|r| r.is_some_and(|r| r.iter().all(|&v| v >= WHOLE_SHARE * median))))
+}
+
+/// The median of `v` (at least one value; sorted in place).
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
 }
 
 fn px(p: Point) -> DVec2 {

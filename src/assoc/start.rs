@@ -34,8 +34,8 @@ pub(super) struct StartState {
     /// Each marker's region centres (left, right) in the last attempt.
     last: [Option<[Point; 2]>; MAX_MARKERS],
     pub(super) models: HVec<BodyModel, 16>,
-    /// Frames measured after the start (see [`super::MODEL_FRAMES`]).
-    pub(super) refined: u32,
+    /// Each segment's lengths measured after the start (see [`Assoc::refine_model`]).
+    pub(super) samples: [HVec<f64, { super::MODEL_FRAMES }>; 5],
 }
 
 pub(super) use crate::body::pairing::Pairing;
@@ -152,7 +152,8 @@ impl Assoc {
         for i in 0..self.n {
             self.start.last[i] = found[i].map(|(c, _)| centres(&c));
         }
-        if let Some(model) = self.partial_body(&found) {
+        let whole = self.whole_at_start(&found, left, right, cal);
+        if let Some(model) = self.partial_body(&found, whole) {
             if self.start.models.is_full() {
                 self.start.models.remove(0);
             }
@@ -236,6 +237,7 @@ impl Assoc {
             self.group[i] = left.group_of(i).unwrap_or(0);
         }
         self.body = BodyModel::median(&self.start.models);
+        self.start.samples = Default::default();
         self.started = true;
     }
 
@@ -318,17 +320,52 @@ impl Assoc {
         }
     }
 
+    /// Which of the layout's arm markers show their whole ball in both views
+    /// ([`super::whole_balls`], from the regions' radii); all of them when too few were
+    /// found to tell.
+    fn whole_at_start(
+        &self,
+        found: &[Option<(Candidate, f64)>; MAX_MARKERS],
+        left: &CameraTracker,
+        right: &CameraTracker,
+        cal: &StereoCalibration,
+    ) -> [bool; 6] {
+        let radii = self.arm.map(|i| {
+            let (c, _) = found[i?]?;
+            let g = c.group as usize;
+            let r = |b: &Blob, cam: &crate::stereo::Camera| {
+                blob_radius_px(b) * cam.to_camera(c.world).z / cam.fx
+            };
+            Some([
+                r(&left.blobs(g)[c.left as usize], &cal.left),
+                r(&right.blobs(g)[c.right as usize], &cal.right),
+            ])
+        });
+        super::whole_balls(&radii).unwrap_or([true; 6])
+    }
+
     /// The segment lengths of a layout. A segment whose marker was left out takes the
     /// other arm's length (people are close to symmetric; the first frames with every
     /// marker measure it again); one of a marker the rig does not have stays 0 and is
-    /// never checked (a segment is checked only when both its markers have points).
-    fn partial_body(&self, found: &[Option<(Candidate, f64)>; MAX_MARKERS]) -> Option<BodyModel> {
+    /// never checked (a segment is checked only when both its markers have points). So
+    /// does a segment with a marker not `whole` in both views (its centre is off toward
+    /// its visible part) when the other arm's is measured whole.
+    fn partial_body(
+        &self,
+        found: &[Option<(Candidate, f64)>; MAX_MARKERS],
+        whole: [bool; 6],
+    ) -> Option<BodyModel> {
         let pts = self
             .arm
             .map(|i| i.and_then(|i| found[i]).map(|(c, _)| c.world));
         if pts.iter().all(Option::is_none) {
             return None;
         }
+        let segments = crate::body::SEGMENTS;
+        let measured_whole = |s: usize| {
+            let seg = segments[s];
+            pts[seg.a].is_some() && pts[seg.b].is_some() && whole[seg.a] && whole[seg.b]
+        };
         let mut lengths = [0.0; 5];
         for (s, seg) in crate::body::SEGMENTS.iter().enumerate() {
             if let (Some(a), Some(b)) = (pts[seg.a], pts[seg.b]) {
@@ -364,6 +401,13 @@ impl Assoc {
         for (s, seg) in crate::body::SEGMENTS.iter().enumerate() {
             if let (Some(a), Some(b)) = (pts[seg.a], pts[seg.b]) {
                 lengths[s] = a.distance(b);
+            }
+        }
+        let measured = lengths;
+        for (s, length) in lengths.iter_mut().enumerate() {
+            let m = crate::body::MIRROR_SEGMENT[s];
+            if !measured_whole(s) && m != s && measured_whole(m) {
+                *length = measured[m];
             }
         }
         Some(BodyModel { lengths })

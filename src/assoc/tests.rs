@@ -564,3 +564,49 @@ fn a_hand_accepted_with_no_segment_checked_does_not_rule_out_its_elbow() {
     a.work[2].unchecked = false;
     assert!(a.fit(1, &p).is_none());
 }
+
+#[test]
+fn a_ball_partly_hidden_at_the_start_does_not_set_the_segment_lengths() {
+    let truth = BodyModel::measure(&tpose());
+    let balls = person(&tpose());
+    // A grey ball 0.3 m in front of the left hand, seen by the left camera only, covering
+    // the outer half of the hand's disk: the hand's centre there sits toward the elbow.
+    let hand = tpose()[2];
+    let cam = rig().left.centre();
+    let occluder = hand + (cam - hand).normalize() * 0.3 + DVec3::new(BALL, 0.0, 0.0);
+    let mut hidden = balls.clone();
+    hidden.push((occluder, [112, 114, 118]));
+    let forearm = |rig: &Rig| rig.assoc.body().expect("started").lengths[2];
+    let mut rig = Rig::new();
+    rig.step_views(&hidden, &balls);
+    assert!(rig.assoc.started());
+    // Measured from the partly hidden view, the forearm is 3.5 cm too long; the start
+    // takes the right one's, and later frames measure it only once the hand shows whole.
+    let err = (forearm(&rig) - truth.lengths[2]).abs();
+    assert!(
+        err < 0.01,
+        "start: forearm {:.3} m, truly {:.3}",
+        forearm(&rig),
+        truth.lengths[2]
+    );
+    for _ in 0..20 {
+        rig.step_views(&hidden, &balls);
+    }
+    let err = (forearm(&rig) - truth.lengths[2]).abs();
+    assert!(
+        err < 0.01,
+        "hidden: forearm {:.3} m, truly {:.3}",
+        forearm(&rig),
+        truth.lengths[2]
+    );
+    for _ in 0..20 {
+        rig.step(&balls);
+    }
+    let err = (forearm(&rig) - truth.lengths[2]).abs();
+    assert!(
+        err < 0.005,
+        "whole: forearm {:.3} m, truly {:.3}",
+        forearm(&rig),
+        truth.lengths[2]
+    );
+}
