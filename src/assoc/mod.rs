@@ -35,7 +35,8 @@
 //!    wrong ball), in a window around the prediction when there is one. Same-colour
 //!    markers are assigned jointly: a lost one may take the ball a sibling is on when a
 //!    free ball fits the sibling (two hands that parted, the front one's filter having
-//!    followed the other's ball). Two same-colour markers whose views touched lately are
+//!    followed the other's ball), even when a free ball fits the lost one too, if the two
+//!    met lately and the exchange explains both clearly better. Two same-colour markers whose views touched lately are
 //!    given their two balls both ways, scored by their segments alone, and exchange them
 //!    when only the crossed way fits (`parted`: the filters' own tracks carry no identity
 //!    after the meeting). A marker one camera cannot see is recovered in the other alone

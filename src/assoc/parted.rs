@@ -163,7 +163,7 @@ impl Assoc {
     /// (not its prediction: see the module docs), with its size and the known
     /// distractors: `(Σ (residual / tol)², every segment within its tolerance)`, or `None`
     /// when its size or a distractor rules it out.
-    fn segments_fit(&self, k: usize, p: &Pairing) -> Option<(f64, bool)> {
+    pub(super) fn segments_fit(&self, k: usize, p: &Pairing) -> Option<(f64, bool)> {
         let own = self.memory[k].radius_m;
         if own > 0.0 {
             let f = p.radius_m / own;

@@ -40,6 +40,18 @@ const PASSES: usize = 3;
 /// placed (it has just been lost: its prediction is fresh).
 const SINGLE_AGE_FRAMES: u64 = 3;
 
+/// An exchange with a sibling that met marker `i` lately is taken over a free pair that
+/// fits `i` too when it costs this much less than the straight assignment ([`Assoc::fit`]:
+/// segments, size, prediction) and the segments alone do not say otherwise
+/// ([`Assoc::segments_gain`]). Costs are squared residuals in units of the tolerance, and a
+/// tolerance is about 2.5 σ: 0.5 is a likelihood ratio of e^(0.5 · 2.5² / 2) ≈ 4.8 for the
+/// exchange. On dance 320x240 seed 2 with the child the rear hand, emerging from behind
+/// the front one whose filter had followed it, cost 1.06 straight and 0.39 exchanged
+/// (0.59 and 0.05 by the segments); on crossing 320x240 seed 6 the front hand's track had
+/// been dragged toward the emerging ball, and the predictions alone favoured a wrong
+/// exchange by 2.0 (the segments were against it by 1.2).
+const EXCHANGE_GAIN: f64 = 0.5;
+
 /// Samples of a ray for its window in the other view ([`Assoc::ray_window`]).
 const RAY_SAMPLES: usize = 96;
 
@@ -54,6 +66,8 @@ struct Exchange {
     sibling: usize,
     sibling_blobs: [Blob; 2],
     sibling_pairing: Pairing,
+    /// The straight assignment's cost less the exchange's ([`Assoc::fit`]).
+    gain: f64,
 }
 
 /// Where one view is scanned this frame: the whole frame, or windows, each with the
@@ -301,6 +315,7 @@ impl Assoc {
                 if (live[0] && live[1]) || !self.recovery[i] {
                     continue;
                 }
+                let lost = !(live[0] || live[1]);
                 let found = if live[0] || live[1] {
                     let anchor = if live[0] { Side::Left } else { Side::Right };
                     let lost = anchor.other();
@@ -314,7 +329,37 @@ impl Assoc {
                     }
                     self.recover_pair(i, left, right, cal)
                 };
-                if let Some((lb, rb, pairing)) = found {
+                // Over a free pair that fits `i` too, the exchange is taken only when the
+                // two met lately (the sibling's filter may hold either ball), it explains
+                // both clearly better, and their segments alone agree (a track dragged
+                // toward the other ball is no evidence).
+                let exchange = (lost && scanned[0] && scanned[1])
+                    .then(|| self.exchange(i, left, right, cal))
+                    .flatten()
+                    .filter(|x| {
+                        found.is_none()
+                            || (self.met_recently(i, x.sibling)
+                                && x.gain > EXCHANGE_GAIN
+                                && self.segments_gain(i, x) > 0.0)
+                    });
+                if let Some(x) = exchange {
+                    // The sibling first: its respawn frees the ball `i` takes.
+                    let [al, ar] = x.sibling_blobs;
+                    let j = x.sibling;
+                    self.take(
+                        j,
+                        Some(al),
+                        Some(ar),
+                        &x.sibling_pairing,
+                        left,
+                        right,
+                        lf,
+                        rf,
+                        cal,
+                    );
+                    let [bl, br] = x.blobs;
+                    self.take(i, Some(bl), Some(br), &x.pairing, left, right, lf, rf, cal);
+                } else if let Some((lb, rb, pairing)) = found {
                     // A sibling whose view sat on the ball taken is behind it.
                     for (b, side) in [(lb, Side::Left), (rb, Side::Right)] {
                         let t = match side {
@@ -333,27 +378,7 @@ impl Assoc {
                         }
                     }
                     self.take(i, lb, rb, &pairing, left, right, lf, rf, cal);
-                } else if let Some(x) = (!(live[0] || live[1]) && scanned[0] && scanned[1])
-                    .then(|| self.exchange(i, left, right, cal))
-                    .flatten()
-                {
-                    // The sibling first: its respawn frees the ball `i` takes.
-                    let [al, ar] = x.sibling_blobs;
-                    let j = x.sibling;
-                    self.take(
-                        j,
-                        Some(al),
-                        Some(ar),
-                        &x.sibling_pairing,
-                        left,
-                        right,
-                        lf,
-                        rf,
-                        cal,
-                    );
-                    let [bl, br] = x.blobs;
-                    self.take(i, Some(bl), Some(br), &x.pairing, left, right, lf, rf, cal);
-                } else if !(live[0] || live[1]) && (scanned[0] || scanned[1]) {
+                } else if lost && (scanned[0] || scanned[1]) {
                     let Some((side, b)) = self.recover_single(i, scanned, left, right, cal) else {
                         continue;
                     };
@@ -411,8 +436,9 @@ impl Assoc {
         w.est = Some(est);
     }
 
-    /// Marker `i` is lost in both views and no free pair of regions fits it, but the pair a
-    /// same-colour sibling `j` is tracked on does, and a free pair fits `j`: the two hands
+    /// Marker `i` is lost in both views and the pair a same-colour sibling `j` is tracked
+    /// on fits it, and a free pair fits `j` (the caller takes it over a free pair that fits
+    /// `i` only on the conditions of [`EXCHANGE_GAIN`]): the two hands
     /// met, one hid the other, and as they parted `j`'s filter followed `i`'s ball (the
     /// filters see colour only). Both markers explained, each within its own segments,
     /// reach and motion, beats `j` where it is and `i` unexplained: the exchange is taken
@@ -507,6 +533,7 @@ impl Assoc {
                                 sibling: j,
                                 sibling_blobs: [*al, *ar],
                                 sibling_pairing: there,
+                                gain: straight - total,
                             },
                         ));
                     }
@@ -514,6 +541,20 @@ impl Assoc {
             }
         }
         best.map(|(_, x)| x)
+    }
+
+    /// How much better the segments alone ([`Assoc::segments_fit`]) explain exchange
+    /// `x` than the straight assignment (the sibling where it is, `i` at the pair `x`
+    /// gives the sibling): the difference of their costs, infinite when the straight one
+    /// is ruled out, negative infinity when the exchange is.
+    fn segments_gain(&self, i: usize, x: &Exchange) -> f64 {
+        let j = x.sibling;
+        let cost = |k: usize, p: &Pairing| self.segments_fit(k, p).map_or(f64::INFINITY, |c| c.0);
+        let crossed = cost(i, &x.pairing) + cost(j, &x.sibling_pairing);
+        if crossed.is_infinite() {
+            return f64::NEG_INFINITY;
+        }
+        cost(j, &x.pairing) + cost(i, &x.sibling_pairing) - crossed
     }
 
     /// Marker `i` is lost in both views and no pair of regions fits it: it may be seen by

@@ -610,3 +610,96 @@ fn a_ball_partly_hidden_at_the_start_does_not_set_the_segment_lengths() {
         truth.lengths[2]
     );
 }
+
+/// The arm markers at `t` (0..=1) of the way from the T-pose to a pose with the arms
+/// down and the hands 12 cm apart in front of the hips, both forearms across the view
+/// (every ball at least 7 px clear of the others in both images), every segment its T-pose length throughout (each
+/// turns from its T-pose direction to its final one).
+fn hands_together(t: f64) -> [DVec3; 6] {
+    let pose = tpose();
+    let (shoulder, elbow, hand) = (
+        pose[0],
+        DVec3::new(0.175, 1.155, 0.05),
+        DVec3::new(0.06, 0.9, 0.05),
+    );
+    let turn = |from: DVec3, to: DVec3| from.lerp(to, t).normalize();
+    let upper = turn(DVec3::X, (elbow - shoulder).normalize()) * 0.3;
+    let fore = turn(DVec3::X, (hand - elbow).normalize()) * 0.28;
+    let l = [shoulder, shoulder + upper, shoulder + upper + fore];
+    let mirror = |p: DVec3| DVec3::new(-p.x, p.y, p.z);
+    [l[0], l[1], l[2], mirror(l[0]), mirror(l[1]), mirror(l[2])]
+}
+
+/// A rig started at the T-pose and brought to [`hands_together`]'s end pose, every marker
+/// tracked there; and that pose.
+fn with_hands_together() -> (Rig, [DVec3; 6]) {
+    let mut rig = Rig::new();
+    rig.step(&person(&tpose()));
+    assert!(rig.assoc.started());
+    for k in 1..=60 {
+        rig.step(&person(&hands_together(f64::from(k) / 60.0)));
+    }
+    let end = hands_together(1.0);
+    for _ in 0..5 {
+        rig.step(&person(&end));
+    }
+    for (m, v) in rig.assoc.verdicts().iter().enumerate() {
+        assert!(v.world.unwrap().distance(end[m]) < 0.03, "{m}: {v:?}");
+    }
+    // The two hands met a moment ago (one hid the other).
+    let a = &mut rig.assoc;
+    a.met[2][5] = a.frame;
+    a.met[5][2] = a.frame;
+    (rig, end)
+}
+
+#[test]
+fn a_hand_found_again_where_its_sibling_was_takes_its_ball_back_when_the_arms_say_so() {
+    let (mut rig, end) = with_hands_together();
+    // The right hand hid behind the left one and shows again; as they parted the left
+    // hand's filter followed the right hand's ball, its track with it (nothing in the
+    // tracks says which is which). The right hand is lost; its own ball is free, and
+    // 6.5 cm off its forearm's length it fits it too.
+    for t in [&mut rig.left, &mut rig.right] {
+        t.swap_markers(2, 5);
+        t.drop_marker(5);
+    }
+    for m in [2, 5] {
+        rig.assoc.memory[m].at = rig.assoc.frame - PREDICT_FRAMES - 1;
+    }
+    let v = rig.step(&person(&end));
+    for m in [2, 5] {
+        assert_eq!(v[m].status, Status::Tracked, "{m}: {:?}", v[m]);
+        assert!(
+            v[m].world.unwrap().distance(end[m]) < 0.03,
+            "{m}: {:?}",
+            v[m]
+        );
+    }
+}
+
+#[test]
+fn tracks_alone_do_not_exchange_two_hands_the_arms_say_are_right() {
+    let (mut rig, end) = with_hands_together();
+    // The left hand's filter is on its ball and the right hand is lost, but both tracks
+    // were dragged to the other ball: the predictions favour the exchange, the forearms
+    // do not.
+    for t in [&mut rig.left, &mut rig.right] {
+        t.drop_marker(5);
+    }
+    let a = &mut rig.assoc;
+    for (m, other) in [(2, 5), (5, 2)] {
+        let vel = DVec3::new(0.0, 0.0, 0.05);
+        a.memory[m].world = Some(end[other] - vel);
+        a.memory[m].vel = vel;
+    }
+    let v = rig.step(&person(&end));
+    for m in [2, 5] {
+        assert_eq!(v[m].status, Status::Tracked, "{m}: {:?}", v[m]);
+        assert!(
+            v[m].world.unwrap().distance(end[m]) < 0.03,
+            "{m}: {:?}",
+            v[m]
+        );
+    }
+}
