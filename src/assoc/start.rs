@@ -15,8 +15,8 @@ use crate::track::{CameraTracker, Point, MAX_MARKERS};
 /// Most 3D candidates kept per colour group (the cheapest).
 pub(super) const MAX_CANDIDATES: usize = 32;
 
-/// A region of a marker's colour at the start with this many balls' area, not ball-shaped,
-/// is a distractor region (see [`Assoc::note_regions`]).
+/// A region of a marker's colour at the start with this many balls' area is a distractor
+/// region, whatever its shape (see [`Assoc::note_regions`]).
 const REGION_MIN_BALLS: f64 = 4.0;
 
 /// ...unless it reaches within this of a marker of the T-pose (the person's clothes),
@@ -242,11 +242,13 @@ impl Assoc {
     }
 
     /// The large regions of the markers' colours at the start (a cushion, a poster, a rug:
-    /// not ball-shaped, at least [`REGION_MIN_BALLS`] balls' area), paired across the views
-    /// by their centroids, are distractors with the extent of their boxes: a point inside
-    /// one later is the region, not the marker (a filter that slid onto a cushion's corner
-    /// as the hand passed in front of it sees a ball-sized patch of its colour in both
-    /// views). A region near the T-pose (the person's clothes) is not one.
+    /// at least [`REGION_MIN_BALLS`] balls' area, whatever their shape: a box seen from
+    /// above, its top and front faces together, fills its bounding box no more than a disk
+    /// does), paired across the views by their centroids, are distractors with the extent
+    /// of their boxes: a point inside one later is the region, not the marker (a filter
+    /// that slid onto a cushion's corner as the hand passed in front of it sees a
+    /// ball-sized patch of its colour in both views). A region near the T-pose (the
+    /// person's clothes) is not one.
     fn note_regions(
         &mut self,
         left: &CameraTracker,
@@ -256,8 +258,7 @@ impl Assoc {
         groups: usize,
     ) {
         let big = |b: &Blob, ball_px: f64| {
-            !b.is_marker_like()
-                && f64::from(b.area) >= REGION_MIN_BALLS * std::f64::consts::PI * ball_px * ball_px
+            f64::from(b.area) >= REGION_MIN_BALLS * std::f64::consts::PI * ball_px * ball_px
         };
         for g in 0..groups {
             // The markers' image radius at the start in each view.

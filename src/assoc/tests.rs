@@ -50,22 +50,28 @@ fn render(cam: &Camera, balls: &[(DVec3, [u8; 3])]) -> Vec<u8> {
     render_with(cam, balls, &[])
 }
 
-/// [`render`] over flat squares facing the camera (world centre, half side in metres,
-/// colour): a cushion, a poster.
+/// [`render`] over flat squares, or disks (`round`), facing the camera (world centre, half
+/// side or radius in metres, colour, round): a cushion, a poster, a pouf.
 fn render_with(
     cam: &Camera,
     balls: &[(DVec3, [u8; 3])],
-    squares: &[(DVec3, f64, [u8; 3])],
+    squares: &[(DVec3, f64, [u8; 3], bool)],
 ) -> Vec<u8> {
     let grey = rgb_to_ycbcr([112, 114, 118]);
     let mut px = vec![grey; (W * H) as usize];
-    for &(c, half, rgb) in squares {
+    for &(c, half, rgb, round) in squares {
         let Some(p) = cam.project(c) else { continue };
         let h = cam.fx * half / cam.to_camera(c).z;
         let col = rgb_to_ycbcr(rgb);
         for y in 0..H {
             for x in 0..W {
-                if (x as f64 - p.x).abs() <= h && (y as f64 - p.y).abs() <= h {
+                let (dx, dy) = (x as f64 - p.x, y as f64 - p.y);
+                let inside = if round {
+                    dx * dx + dy * dy <= h * h
+                } else {
+                    dx.abs() <= h && dy.abs() <= h
+                };
+                if inside {
                     px[(y * W + x) as usize] = col;
                 }
             }
@@ -463,10 +469,16 @@ fn a_depth_reversal_within_the_stereo_noise_or_against_a_segment_is_left_alone()
 fn a_region_of_a_marker_colour_in_the_room_at_the_start_is_a_distractor() {
     let mut rig = Rig::new();
     // A hand-coloured cushion, 30 cm square, on a sofa 0.8 m behind the person and below
-    // the right hand; a red shirt-sized patch at the chest (the person's clothes).
+    // the right hand; a red shirt-sized patch at the chest (the person's clothes); an
+    // elbow-coloured pouf below the left hand, round as a ball but 4 balls across.
     let cushion = DVec3::new(-1.0, 0.9, -0.8);
     let shirt = DVec3::new(0.0, 1.2, 0.05);
-    let squares = [(cushion, 0.15, BLUE), (shirt, 0.12, RED)];
+    let pouf = DVec3::new(1.0, 0.7, -0.8);
+    let squares = [
+        (cushion, 0.15, BLUE, false),
+        (shirt, 0.12, RED, false),
+        (pouf, 0.12, GREEN, true),
+    ];
     let balls = person(&tpose());
     let (lb, rb) = (
         render_with(&rig.cal.left, &balls, &squares),
@@ -491,9 +503,18 @@ fn a_region_of_a_marker_colour_in_the_room_at_the_start_is_a_distractor() {
         .copied()
         .filter(|d| d.boxes.is_some())
         .collect();
-    // The cushion only: the shirt touches the T-pose.
-    assert_eq!(regions.len(), 1, "{regions:?}");
-    let d = regions[0];
+    // The cushion and the pouf (its shape is a ball's, its size is not); the shirt
+    // touches the T-pose.
+    assert_eq!(regions.len(), 2, "{regions:?}");
+    let round = regions
+        .iter()
+        .find(|d| d.group == rig.assoc.group[1])
+        .unwrap();
+    assert!(round.centre.distance(pouf) < 0.1, "{round:?}");
+    let d = *regions
+        .iter()
+        .find(|d| d.group == rig.assoc.group[5])
+        .unwrap();
     assert_eq!(d.group, rig.assoc.group[5]);
     assert!(d.centre.distance(cushion) < 0.1, "{d:?}");
     // A point at its corner is the cushion; a hand 0.6 m in front of it is not.
