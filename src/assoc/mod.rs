@@ -193,7 +193,7 @@ impl Verdict {
 
 /// The body model: the lengths measured at the start, then each segment's median over the
 /// first this many frames after it in which both its markers show their whole ball in
-/// both views (see [`Assoc::refine_model`]).
+/// both views (see `Assoc::refine_model`).
 pub const MODEL_FRAMES: usize = 15;
 
 /// ...once a segment has this many such measurements.
