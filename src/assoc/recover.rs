@@ -315,7 +315,7 @@ impl Assoc {
                 if (live[0] && live[1]) || !self.recovery[i] {
                     continue;
                 }
-                let lost = !(live[0] || live[1]);
+                let lost_both = !(live[0] || live[1]);
                 let found = if live[0] || live[1] {
                     let anchor = if live[0] { Side::Left } else { Side::Right };
                     let lost = anchor.other();
@@ -333,7 +333,7 @@ impl Assoc {
                 // two met lately (the sibling's filter may hold either ball), it explains
                 // both clearly better, and their segments alone agree (a track dragged
                 // toward the other ball is no evidence).
-                let exchange = (lost && scanned[0] && scanned[1])
+                let exchange = (lost_both && scanned[0] && scanned[1])
                     .then(|| self.exchange(i, left, right, cal))
                     .flatten()
                     .filter(|x| {
@@ -378,7 +378,7 @@ impl Assoc {
                         }
                     }
                     self.take(i, lb, rb, &pairing, left, right, lf, rf, cal);
-                } else if lost && (scanned[0] || scanned[1]) {
+                } else if lost_both && (scanned[0] || scanned[1]) {
                     let Some((side, b)) = self.recover_single(i, scanned, left, right, cal) else {
                         continue;
                     };
