@@ -36,13 +36,13 @@
 //!    markers are assigned jointly: a lost one may take the ball a sibling is on when a
 //!    free ball fits the sibling (two hands that parted, the front one's filter having
 //!    followed the other's ball), even when a free ball fits the lost one too, if the two
-//!    met lately and the exchange explains both clearly better. Two same-colour markers whose views touched lately are
-//!    given their two balls both ways, scored by their segments alone, and exchange them
-//!    when only the crossed way fits (`parted`: the filters' own tracks carry no identity
-//!    after the meeting). A marker one camera cannot see is recovered in the other alone
-//!    when its ray fits the body and a fresh prediction and no same-colour sibling is
-//!    unplaced; a hand whose elbow is seen by one camera only is tried within reach of its
-//!    shoulder.
+//!    met lately and the exchange explains both clearly better. Two same-colour markers
+//!    whose views touched lately are given their two balls both ways, scored by their
+//!    segments alone, and exchange them when only the crossed way fits (`parted`: the
+//!    filters' own tracks carry no identity after the meeting). A marker one camera cannot
+//!    see is recovered in the other alone when its ray fits the body and a fresh
+//!    prediction and no same-colour sibling is unplaced; a hand whose elbow is seen by one
+//!    camera only is tried within reach of its shoulder.
 //!
 //! Its verdict per marker ([`Verdict`]: tracked, one view, lost, rejected and why) is
 //! what the pipeline reports: a view is output only when it passed. Unknown is honest; a
@@ -63,7 +63,8 @@ use glam::{DVec2, DVec3};
 use heapless::Vec as HVec;
 
 use crate::body::{
-    best_on_ray, BodyModel, Near, PointEstimate, Shell, ARM_MARKERS, SEGMENTS, STEREO_SIGMAS,
+    best_on_ray, median, BodyModel, Near, PointEstimate, Shell, ARM_MARKERS, SEGMENTS,
+    STEREO_SIGMAS,
 };
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
@@ -1462,10 +1463,8 @@ impl Assoc {
             };
             let _ = samples.push(a.distance(b));
             if samples.len() >= MODEL_MIN_FRAMES {
-                let mut sorted = [0.0f64; MODEL_FRAMES];
-                let sorted = &mut sorted[..samples.len()];
-                sorted.copy_from_slice(samples);
-                body.lengths[s] = median(sorted);
+                // Their order means nothing: sorted in place.
+                body.lengths[s] = median(samples);
             }
         }
         self.body = Some(body);
@@ -1546,17 +1545,6 @@ fn whole_balls(radii: &[Option<[f64; 2]>; 6]) -> Option<[bool; 6]> {
     }
     let median = median(&mut all[..n]);
     Some(radii.map(|r| r.is_some_and(|r| r.iter().all(|&v| v >= WHOLE_SHARE * median))))
-}
-
-/// The median of `v` (at least one value; sorted in place).
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    }
 }
 
 fn px(p: Point) -> DVec2 {

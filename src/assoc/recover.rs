@@ -333,7 +333,11 @@ impl Assoc {
                 // two met lately (the sibling's filter may hold either ball), it explains
                 // both clearly better, and their segments alone agree (a track dragged
                 // toward the other ball is no evidence).
-                let exchange = (lost_both && scanned[0] && scanned[1])
+                let may_exchange = lost_both
+                    && scanned[0]
+                    && scanned[1]
+                    && (found.is_none() || (0..self.n).any(|j| j != i && self.met_recently(i, j)));
+                let exchange = may_exchange
                     .then(|| self.exchange(i, left, right, cal))
                     .flatten()
                     .filter(|x| {

@@ -368,7 +368,7 @@ impl Assoc {
             pts[seg.a].is_some() && pts[seg.b].is_some() && whole[seg.a] && whole[seg.b]
         };
         let mut lengths = [0.0; 5];
-        for (s, seg) in crate::body::SEGMENTS.iter().enumerate() {
+        for (s, seg) in segments.iter().enumerate() {
             if let (Some(a), Some(b)) = (pts[seg.a], pts[seg.b]) {
                 lengths[s] = a.distance(b);
             }
@@ -399,7 +399,7 @@ impl Assoc {
                 pts[missing] = Some(a + dir * mirror(seg));
             }
         }
-        for (s, seg) in crate::body::SEGMENTS.iter().enumerate() {
+        for (s, seg) in segments.iter().enumerate() {
             if let (Some(a), Some(b)) = (pts[seg.a], pts[seg.b]) {
                 lengths[s] = a.distance(b);
             }

@@ -597,45 +597,34 @@ fn a_ball_partly_hidden_at_the_start_does_not_set_the_segment_lengths() {
     let occluder = hand + (cam - hand).normalize() * 0.3 + DVec3::new(BALL, 0.0, 0.0);
     let mut hidden = balls.clone();
     hidden.push((occluder, [112, 114, 118]));
-    let forearm = |rig: &Rig| rig.assoc.body().expect("started").lengths[2];
+    let forearm_within = |rig: &Rig, within: f64, when: &str| {
+        let forearm = rig.assoc.body().expect("started").lengths[2];
+        assert!(
+            (forearm - truth.lengths[2]).abs() < within,
+            "{when}: forearm {forearm:.3} m, truly {:.3}",
+            truth.lengths[2]
+        );
+    };
     let mut rig = Rig::new();
     rig.step_views(&hidden, &balls);
     assert!(rig.assoc.started());
     // Measured from the partly hidden view, the forearm is 3.5 cm too long; the start
     // takes the right one's, and later frames measure it only once the hand shows whole.
-    let err = (forearm(&rig) - truth.lengths[2]).abs();
-    assert!(
-        err < 0.01,
-        "start: forearm {:.3} m, truly {:.3}",
-        forearm(&rig),
-        truth.lengths[2]
-    );
+    forearm_within(&rig, 0.01, "start");
     for _ in 0..20 {
         rig.step_views(&hidden, &balls);
     }
-    let err = (forearm(&rig) - truth.lengths[2]).abs();
-    assert!(
-        err < 0.01,
-        "hidden: forearm {:.3} m, truly {:.3}",
-        forearm(&rig),
-        truth.lengths[2]
-    );
+    forearm_within(&rig, 0.01, "hidden");
     for _ in 0..20 {
         rig.step(&balls);
     }
-    let err = (forearm(&rig) - truth.lengths[2]).abs();
-    assert!(
-        err < 0.005,
-        "whole: forearm {:.3} m, truly {:.3}",
-        forearm(&rig),
-        truth.lengths[2]
-    );
+    forearm_within(&rig, 0.005, "whole");
 }
 
 /// The arm markers at `t` (0..=1) of the way from the T-pose to a pose with the arms
 /// down and the hands 12 cm apart in front of the hips, both forearms across the view
-/// (every ball at least 7 px clear of the others in both images), every segment its T-pose length throughout (each
-/// turns from its T-pose direction to its final one).
+/// (every ball at least 7 px clear of the others in both images), every segment its
+/// T-pose length throughout (each turns from its T-pose direction to its final one).
 fn hands_together(t: f64) -> [DVec3; 6] {
     let pose = tpose();
     let (shoulder, elbow, hand) = (
@@ -674,6 +663,18 @@ fn with_hands_together() -> (Rig, [DVec3; 6]) {
     (rig, end)
 }
 
+/// Both hands tracked in both views, each within 3 cm of its place in `end`.
+fn both_hands_tracked_at(v: &[Verdict; 6], end: &[DVec3; 6]) {
+    for m in [2, 5] {
+        assert_eq!(v[m].status, Status::Tracked, "{m}: {:?}", v[m]);
+        assert!(
+            v[m].world.unwrap().distance(end[m]) < 0.03,
+            "{m}: {:?}",
+            v[m]
+        );
+    }
+}
+
 #[test]
 fn a_hand_found_again_where_its_sibling_was_takes_its_ball_back_when_the_arms_say_so() {
     let (mut rig, end) = with_hands_together();
@@ -689,14 +690,7 @@ fn a_hand_found_again_where_its_sibling_was_takes_its_ball_back_when_the_arms_sa
         rig.assoc.memory[m].at = rig.assoc.frame - PREDICT_FRAMES - 1;
     }
     let v = rig.step(&person(&end));
-    for m in [2, 5] {
-        assert_eq!(v[m].status, Status::Tracked, "{m}: {:?}", v[m]);
-        assert!(
-            v[m].world.unwrap().distance(end[m]) < 0.03,
-            "{m}: {:?}",
-            v[m]
-        );
-    }
+    both_hands_tracked_at(&v, &end);
 }
 
 #[test]
@@ -715,12 +709,5 @@ fn tracks_alone_do_not_exchange_two_hands_the_arms_say_are_right() {
         a.memory[m].vel = vel;
     }
     let v = rig.step(&person(&end));
-    for m in [2, 5] {
-        assert_eq!(v[m].status, Status::Tracked, "{m}: {:?}", v[m]);
-        assert!(
-            v[m].world.unwrap().distance(end[m]) < 0.03,
-            "{m}: {:?}",
-            v[m]
-        );
-    }
+    both_hands_tracked_at(&v, &end);
 }

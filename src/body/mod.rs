@@ -153,13 +153,7 @@ impl BodyModel {
             for (c, m) in column.iter_mut().zip(models) {
                 *c = m.lengths[s];
             }
-            let col = &mut column[..n];
-            col.sort_by(f64::total_cmp);
-            *out = if n % 2 == 1 {
-                col[n / 2]
-            } else {
-                (col[n / 2 - 1] + col[n / 2]) / 2.0
-            };
+            *out = median(&mut column[..n]);
         }
         Some(BodyModel { lengths })
     }
@@ -188,6 +182,18 @@ impl BodyModel {
         let dir = if len > 1e-9 { d / len } else { DVec3::X };
         let sigma = (a.sigma_along(dir).powi(2) + b.sigma_along(dir).powi(2)).sqrt();
         (len - self.lengths[s]) / (self.tolerance(s) + STEREO_SIGMAS * sigma)
+    }
+}
+
+/// The median of `v` (at least one value; sorted in place), the mean of the middle two
+/// for an even count.
+pub fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
     }
 }
 
