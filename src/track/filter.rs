@@ -21,6 +21,7 @@ impl CameraTracker {
         frame: &YuyvFrame<T>,
         predict: bool,
     ) {
+        let now = self.frame();
         let CameraTracker {
             markers,
             prev,
@@ -32,6 +33,8 @@ impl CameraTracker {
             fixed,
             ..
         } = self;
+        let hidden_beside =
+            prev[i].is_some_and(|own| sibling_hidden_beside(markers, groups, i, own, now));
         let m = &mut markers[i];
         let bit = 1u16 << m.group;
         m.follow.sample = Sample::default();
@@ -135,9 +138,12 @@ impl CameraTracker {
         }
         let position = region.centre.unwrap_or(centroid);
         resample(m, sum, rng);
-        if region.merged {
-            // The particles spread over the whole region of the colour; keep them on the
-            // ball the disk fit found.
+        if region.merged || hidden_beside {
+            // The particles spread over the whole region of the colour (a cushion; a
+            // sibling coming out from behind the ball, the two one region); keep them on
+            // the ball the refinement found. Left there, they weigh the sibling's pixels
+            // alike, their mean (the next prediction, where the refinement starts) moves
+            // onto it, and the filter follows it out.
             let (dx, dy) = (
                 (position.x - centroid.x).to_bits(),
                 (position.y - centroid.y).to_bits(),
@@ -161,6 +167,30 @@ impl CameraTracker {
             low: (low * 255 / n) as u8,
         };
     }
+}
+
+/// Whether a same-colour sibling of marker `i` (last at `own`) was lost within
+/// [`HIDDEN_FRAMES`] where `i` was (within two of `i`'s sizes and 2 px, as
+/// `MarkerTrack::noise_beside` counts a sibling beside): it is hidden behind `i`'s ball,
+/// and will come out from behind it as one region with it.
+fn sibling_hidden_beside(
+    markers: &[MarkerTrack],
+    groups: &[super::Group],
+    i: usize,
+    own: Point,
+    now: u64,
+) -> bool {
+    let m = &markers[i];
+    let crowd = (2 * m.size_q8.max(256) + 512) as i64;
+    m.p.same_color_restriction
+        && groups[m.group].members.iter().any(|&j| {
+            let s = &markers[j];
+            j != i
+                && s.state == MarkerState::Lost
+                && s.last_known.is_some_and(|(p, at)| {
+                    now.saturating_sub(at) <= HIDDEN_FRAMES && p.dist2(own) < crowd * crowd
+                })
+        })
 }
 
 /// Marks a tracked marker lost, remembering where it was last seen.
@@ -213,6 +243,10 @@ const FOLLOW_RING: u8 = 64;
 
 /// ...and from at least this many pixels of its disk.
 const FOLLOW_MIN_PX: u32 = 4;
+
+/// A same-colour sibling lost this many frames ago or less where a marker was is hidden
+/// behind its ball (see `sibling_hidden_beside`).
+const HIDDEN_FRAMES: u64 = 90;
 
 /// Largest radius of the refinement window, px.
 const MAX_WINDOW: i32 = 43;

@@ -903,6 +903,57 @@ mod tests {
         assert!(not_told > 3.0, "{not_told} px without, {told} px with");
     }
 
+    /// A ball standing still and a same-colour one coming from the left, going wholly
+    /// behind it (its view dropped there, as the association does), and coming out on its
+    /// right, 1 px a frame: the still ball's marker's worst error while they part, and
+    /// both markers' errors at the end.
+    fn sibling_out_from_behind() -> (f64, [f64; 2]) {
+        let ms = [marker("front", RED), marker("rear", RED)];
+        let mut t = CameraTracker::new(&ms, 160, 120, 5, 0);
+        let front = 80.0;
+        let path: Vec<f64> = (0..20)
+            .map(|k| 40.0 + 2.0 * k as f64)
+            .chain(std::iter::repeat_n(80.0, 10))
+            .chain((1..=24).map(|k| 80.0 + k as f64))
+            .collect();
+        let (mut worst, mut end) = (0.0f64, [f64::INFINITY; 2]);
+        let mut which = None;
+        for (k, &x) in path.iter().enumerate() {
+            // The front ball drawn last.
+            let buf = frame(160, 120, &[(x, 60.0, 6.0, RED), (front, 60.0, 6.0, RED)]);
+            let f = YuyvFrame::new_checked(&buf[..], 160, 120).unwrap();
+            let v: Vec<MarkerView> = t.step(&f).to_vec();
+            // The marker the still ball was given at the start.
+            let i = *which.get_or_insert_with(|| {
+                let u = |i: usize| v[i].position.map_or(0.0, |p| p.u());
+                usize::from(u(1) > u(0))
+            });
+            if k == 25 {
+                t.drop_marker(1 - i);
+            }
+            let err = |m: usize, at: f64| {
+                v[m].position
+                    .map_or(f64::INFINITY, |p| (p.u() - at).hypot(p.v() - 60.0))
+            };
+            if k > 30 {
+                worst = worst.max(err(i, front));
+            }
+            end = [err(i, front), err(1 - i, x)];
+        }
+        (worst, end)
+    }
+
+    #[test]
+    fn a_sibling_coming_out_from_behind_a_ball_does_not_take_its_filter() {
+        let (worst, end) = sibling_out_from_behind();
+        // Measured: dragged up to 7.4 px toward the other ball while the two are one
+        // region, back on its own once they part, and the other found on its own. Without
+        // the particles kept on the refined centre the filter followed the other ball
+        // out (24 px at the end) and the rear marker was found on the still ball.
+        assert!(worst < 9.0, "{worst} px");
+        assert!(end[0] < 0.5 && end[1] < 0.5, "{end:?} px");
+    }
+
     #[test]
     fn a_vanished_marker_is_lost_then_recovered() {
         let ms = [marker("a", RED)];
