@@ -203,7 +203,7 @@ fn shaded() {
     assert_targets(&ours, 640, &TARGETS);
 }
 
-/// Measured: lost 0.25 %, 3D median 7.8 mm, 2D p95 0.62 px, back after 1.0 frames (mean).
+/// Measured: lost 0.00 %, 3D median 7.7 mm, 2D p95 0.54 px, no marker lost to come back.
 #[test]
 fn room_320() {
     if common::skip_when_emulated(
@@ -227,9 +227,9 @@ fn room_320() {
     );
 }
 
-/// Measured: lost 1.13 % (over the 1 % target: the hands hide each other over the head
-/// and one is honestly unknown while it is), 0 swaps, longest wrong run 1 frame, 3D median
-/// 7.8 mm.
+/// Measured: lost 0.91 % (1.13 % before a filter holding half of the ball in front of its
+/// own was dropped: the hands hide each other over the head and one is honestly unknown
+/// while it is), 0 swaps, longest wrong run 1 frame, 3D median 7.8 mm.
 #[test]
 fn crossing_320() {
     let (ours, _) = measure(&small("crossing"));
@@ -246,8 +246,8 @@ fn crossing_320() {
 
 /// `crossing_320` with the prediction noise scaled to the ball's image size
 /// (`noise_radius_px = 7`, as the 320x240 board configs set it): the plain targets hold.
-/// Measured: lost 0.76 %, 0 swaps, longest wrong run 1 frame, 3D median 7.5 mm, back after
-/// 1.2 frames on average (unscaled: 1.13 %, 7.8 mm, 1.6).
+/// Measured: lost 0.95 %, 0 swaps, longest wrong run 1 frame, 3D median 7.6 mm, back after
+/// 1.6 frames on average (unscaled: 0.91 %, 7.8 mm, 1.3).
 #[test]
 fn crossing_320_noise_scaled() {
     let spec = small("crossing");
@@ -261,8 +261,8 @@ fn crossing_320_noise_scaled() {
 /// The long preset at 320x240, the tracker only (the peer's run of it is `dance_320_peer`
 /// and `dance_640`): about 4 s of the default suite natively, minutes under qemu, so the
 /// emulated runs skip it (`common::skip_when_emulated`).
-/// Measured: lost 0.94 % (1.45 % before a marker seen by one camera, and a hand whose
-/// elbow is, could be recovered), 0 swaps, longest wrong run 1 frame, 3D median 8.4 mm.
+/// Measured: lost 0.98 % (1.45 % before a marker seen by one camera, and a hand whose
+/// elbow is, could be recovered), 0 swaps, longest wrong run 1 frame, 3D median 8.1 mm.
 #[test]
 fn dance_320() {
     if common::skip_when_emulated(
@@ -287,7 +287,7 @@ fn dance_320() {
 /// Another seed of the long preset at 320x240 (other noise, blur and drift draws): where
 /// the hands cross in front of the chest the one behind kept the front ball, and the
 /// front one, lost, had to wait for it (before the depth order of the meeting was kept:
-/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 0.86 %, 0 swaps, longest
+/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 0.61 %, 0 swaps, longest
 /// wrong run 1 frame.
 #[test]
 #[ignore]
@@ -310,7 +310,7 @@ fn dance_320_peer() {
     let _ = measure(&small("dance"));
 }
 
-/// Measured: lost 0.34 %, 3D median 2.4 mm, longest wrong run 1 frame.
+/// Measured: lost 0.00 %, 3D median 2.4 mm, longest wrong run 0 frames.
 #[test]
 #[ignore]
 fn room_640() {
@@ -318,8 +318,10 @@ fn room_640() {
     assert_targets(&ours, 640, &TARGETS);
 }
 
-/// Measured: lost 0.73 %, 0 swaps, longest wrong run 1 frame (before same-colour markers
-/// that parted were re-assigned jointly: 1.17 %, 1 swap, a 2-frame run).
+/// Measured: lost 0.63 %, 0 swaps, longest wrong run 1 frame (before same-colour markers
+/// that parted were re-assigned jointly: 1.17 %, 1 swap, a 2-frame run; with a filter's
+/// particles kept on its refined centre beside a hidden sibling but no check for a filter
+/// on half of the ball in front of its own: 1 swap, a 4-frame run).
 #[test]
 #[ignore]
 fn crossing_640() {
@@ -327,8 +329,8 @@ fn crossing_640() {
     assert_targets(&ours, 640, &TARGETS);
 }
 
-/// Measured: lost 0.77 %, 0 swaps, longest wrong run 1 frame, 3D median 3.1 mm, angle
-/// median 0.88 deg.
+/// Measured: lost 0.39 %, 0 swaps, longest wrong run 1 frame, 3D median 3.1 mm, angle
+/// median 0.87 deg.
 #[test]
 #[ignore]
 fn dance_640() {
@@ -349,9 +351,9 @@ fn dance_640() {
 /// ball is whose after two same-colour markers met (`assoc::parted`), the front hand's
 /// filter followed the other's ball in both views, its elbow was dropped for not fitting
 /// it, and with nothing left to check it against it was reported for 11 frames on the
-/// wrong hand (in these frames: 6 swaps, 1.77 % lost). Measured now: 0 swaps, 0.23 %
-/// lost; the longest wrong run is 9 frames of the hand behind reported in one view while
-/// hidden (the target is 2: not this test's subject, so not asserted). About 10 s
+/// wrong hand (in these frames: 6 swaps, 1.77 % lost). Measured now: 0 swaps, 0.28 %
+/// lost, the longest wrong run 1 frame (it was 9 frames of the hand behind reported in one
+/// view while hidden; the target is 2: not this test's subject, so not asserted). About 10 s
 /// natively on a shared machine; the emulated runs skip it.
 #[test]
 fn dance_640_lens_hands_part() {

@@ -241,6 +241,32 @@ const ONE_BALL_M: f64 = 0.1;
 /// by (see [`Assoc::check_one_ball`]).
 const FRESH_3D_FRAMES: u64 = 3;
 
+/// Whether two same-colour filters `d` px apart in one view share one ball: the rear
+/// marker's (`balls[0]`, its image radius at its depth, `fx·R/z`) hidden behind the front
+/// one's (`balls[1]`). Each filter then holds the half of the front ball nearer its last
+/// position (the same-colour restriction): both measured radii (`held`) shrink, under
+/// [`SHARED_SHRINK`] of their balls' (a half disk's area is a disk of 0.71 of the radius),
+/// and the two centres are up to about a radius apart (half disks' centroids are 0.85 of
+/// it apart; the mean shift pushes them a little farther), within [`SHARED_REACH`] of the
+/// front ball's radius. A rear ball coming out from behind holds its own crescent, its
+/// centre beyond the front ball's edge; filters wholly on their own balls are not shrunk.
+///
+/// Without it, a hand whose ball passed wholly behind the other's stayed reported on
+/// half of that ball, and left with it (the crossing preset at 640x480, seed 1: an
+/// identity swap and a 4-frame wrong run).
+fn shares_one_ball(d: f64, balls: [f64; 2], held: [f64; 2]) -> bool {
+    d < SHARED_REACH * balls[1]
+        && held[0] < SHARED_SHRINK * balls[0]
+        && held[1] < SHARED_SHRINK * balls[1]
+}
+
+/// Two filters sharing one ball hold under this share of their balls' image radii
+/// ([`shares_one_ball`]).
+const SHARED_SHRINK: f64 = 0.85;
+
+/// ...and are this many front-ball radii apart at most.
+const SHARED_REACH: f64 = 1.25;
+
 /// Two same-colour markers this near (metres) have their depth order noted.
 const NEAR_M: f64 = 0.3;
 /// A depth order is used for this many frames after it was last seen.
@@ -1247,7 +1273,10 @@ impl Assoc {
     /// the radius a ball of its size has at its depth (`fx·R/z`), not the tracker's, which
     /// shrinks as the two filters share the ball's pixels (each takes the half nearer it,
     /// so the two views sit apart on one ball). Or within 3/4 of the larger tracker radius
-    /// when only the sibling passed this frame's checks.
+    /// when only the sibling passed this frame's checks. Or, behind it by the depth order,
+    /// when the two filters share the sibling's ball ([`shares_one_ball`]): its own ball
+    /// went wholly behind it, and its filter stayed on the half of the front ball on its
+    /// side.
     fn check_hidden(
         &mut self,
         left: &mut CameraTracker,
@@ -1278,16 +1307,21 @@ impl Assoc {
                     // each camera).
                     let before = |k: usize| self.memory[k].world.or(self.depth_point(k));
                     let behind = self.in_front(j, i);
-                    let (far, front_r) = match (before(i), before(j)) {
+                    let (far, front_r, own_r) = match (before(i), before(j)) {
                         (Some(a), Some(b)) => {
                             let (za, zb) = (cam.to_camera(a).z, cam.to_camera(b).z);
                             let far = behind || (!self.in_front(i, j) && za > zb);
-                            (far, self.image_radius_px(j, &cam, b).unwrap_or(0.0))
+                            let radius = |k: usize, x: DVec3| {
+                                self.image_radius_px(k, &cam, x).unwrap_or(0.0)
+                            };
+                            (far, radius(j, b), radius(i, a))
                         }
-                        _ => (false, 0.0),
+                        _ => (false, 0.0, 0.0),
                     };
                     let outranked = self.work[j].accepted && !self.work[i].accepted;
-                    let under = d < 0.75 * r;
+                    let held = |k: usize| t.views()[k].radius.to_num::<f64>();
+                    let shared = behind && shares_one_ball(d, [own_r, front_r], [held(i), held(j)]);
+                    let under = d < 0.75 * r || shared;
                     // On the sibling's whole ball, where the depth order is known.
                     let covered = !under && behind && d < front_r;
                     if (under && (far || outranked)) || covered {

@@ -711,3 +711,56 @@ fn tracks_alone_do_not_exchange_two_hands_the_arms_say_are_right() {
     let v = rig.step(&person(&end));
     both_hands_tracked_at(&v, &end);
 }
+
+/// The centroid and the area-equivalent radius (px) of the pixels of a disk of radius
+/// `r` at the origin (`Some`), of a disk at `(dx, 0)` outside it (`None`), each kept by
+/// `keep`: what a filter holding that part measures.
+fn part_of_ball(r: f64, rear: Option<f64>, keep: impl Fn(f64, f64) -> bool) -> (DVec3, f64) {
+    let (mut sum, mut n) = (DVec3::ZERO, 0.0);
+    let reach = (3.0 * r) as i32;
+    for y in -reach..=reach {
+        for x in -reach..=reach {
+            let (x, y) = (f64::from(x), f64::from(y));
+            let in_front = x * x + y * y <= r * r;
+            let on = match rear {
+                None => in_front,
+                Some(dx) => !in_front && (x - dx).powi(2) + y * y <= r * r,
+            };
+            if on && keep(x, y) {
+                sum += DVec3::new(x, y, 0.0);
+                n += 1.0;
+            }
+        }
+    }
+    (sum / n, (n / std::f64::consts::PI).sqrt())
+}
+
+#[test]
+fn two_filters_on_halves_of_one_ball_share_it_and_a_crescent_coming_out_does_not() {
+    let r = 9.0;
+    // The rear ball wholly behind: the restriction splits the front ball between the two
+    // filters, each taking the half nearer its last position (here above and below).
+    let (upper, ru) = part_of_ball(r, None, |_, y| y < 0.0);
+    let (lower, rl) = part_of_ball(r, None, |_, y| y >= 0.0);
+    let d = upper.distance(lower);
+    assert!(shares_one_ball(d, [r, r], [ru, rl]), "{d} {ru} {rl}");
+    // Pushed a pixel farther apart by the mean shift, still one ball.
+    assert!(shares_one_ball(d + 2.0, [r, r], [ru, rl]));
+    // The rear ball coming out, 0.6 of it in sight beside the front one: its filter holds
+    // its crescent (shrunk), the front filter the front ball, whole or (sharing some of
+    // its pixels) shrunk too: the crescent's centre is beyond the reach.
+    for (gap, shown) in [(r, 0.61), (1.4 * r, 0.83)] {
+        let (crescent, rc) = part_of_ball(r, Some(gap), |_, _| true);
+        let (front, rf) = part_of_ball(r, None, |_, _| true);
+        let d = crescent.distance(front);
+        assert!((rc / r).powi(2) > shown - 0.05, "{rc}");
+        for held in [rf, 0.7 * r] {
+            assert!(
+                !shares_one_ball(d, [r, r], [rc, held]),
+                "{gap}: {d} {rc} {held}"
+            );
+        }
+    }
+    // Two whole balls touching.
+    assert!(!shares_one_ball(2.0 * r, [r, r], [r, r]));
+}
