@@ -287,7 +287,7 @@ fn dance_320() {
 /// Another seed of the long preset at 320x240 (other noise, blur and drift draws): where
 /// the hands cross in front of the chest the one behind kept the front ball, and the
 /// front one, lost, had to wait for it (before the depth order of the meeting was kept:
-/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 0.61 %, 0 swaps, longest
+/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 0.59 %, 0 swaps, longest
 /// wrong run 1 frame.
 #[test]
 #[ignore]
@@ -318,7 +318,7 @@ fn room_640() {
     assert_targets(&ours, 640, &TARGETS);
 }
 
-/// Measured: lost 0.63 %, 0 swaps, longest wrong run 1 frame (before same-colour markers
+/// Measured: lost 0.54 %, 0 swaps, longest wrong run 1 frame (before same-colour markers
 /// that parted were re-assigned jointly: 1.17 %, 1 swap, a 2-frame run; with a filter's
 /// particles kept on its refined centre beside a hidden sibling but no check for a filter
 /// on half of the ball in front of its own: 1 swap, a 4-frame run).

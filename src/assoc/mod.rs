@@ -226,8 +226,12 @@ const RING_MAX: u8 = 200;
 /// A view whose disk is wider than this many times the ball's image radius at the
 /// marker's depth (plus [`OVERSIZE_SLACK_PX`] for small images) has grown into something
 /// of its colour beside the ball (a cushion, a poster): its centre is not the ball's.
-/// Tracked balls measure 0.8-1.0 times it, blurred or not.
-const OVERSIZE: f64 = 1.4;
+/// Whole balls tracked on `dance` seed 2 measure 0.90-0.95 of their true image radius
+/// (median; 1.08 at the 99th percentile, 1.25 at the 99.9th) at both sizes. At 1.4 a
+/// shoulder in front of a poster's corner grew to 1.4-1.65 between drops and was reported
+/// 2-6 px toward it, 5-20 cm off in depth. (Elsewhere in that run it sits 2-3 px toward
+/// the poster with its disk under 1.1 times the ball: a bias this check cannot see.)
+const OVERSIZE: f64 = 1.25;
 const OVERSIZE_SLACK_PX: f64 = 1.0;
 /// Two same-colour balls closer than this share of a diameter (plus the stereo σ) are
 /// one ball seen by two filters.
