@@ -781,6 +781,21 @@ impl Assoc {
         self.memory[i].undecided = 0;
     }
 
+    /// Marker `k`'s ball is hidden behind a same-colour sibling's in both views: not
+    /// reported this frame, and its live views are dropped (recovery finds it when it
+    /// shows).
+    fn hide(&mut self, k: usize, left: &mut CameraTracker, right: &mut CameraTracker) {
+        let w = &mut self.work[k];
+        w.accepted = false;
+        w.est = None;
+        w.reason = Some(Reason::Hidden);
+        for side in [Side::Left, Side::Right] {
+            if self.work[k].live[side.index()] {
+                self.veto(k, side, left, right);
+            }
+        }
+    }
+
     /// Marker `i`'s ball radius, metres: measured at the start, else the configured one.
     fn ball_radius_m(&self, i: usize) -> f64 {
         if self.memory[i].radius_m > 0.0 {
@@ -1258,14 +1273,7 @@ impl Assoc {
                     _ => &[i, j],
                 };
                 for &k in hidden {
-                    self.work[k].accepted = false;
-                    self.work[k].est = None;
-                    self.work[k].reason = Some(Reason::Hidden);
-                    for side in [Side::Left, Side::Right] {
-                        if self.work[k].live[side.index()] {
-                            self.veto(k, side, left, right);
-                        }
-                    }
+                    self.hide(k, left, right);
                 }
             }
         }

@@ -371,14 +371,7 @@ impl Assoc {
                             Side::Right => &*right,
                         };
                         if let Some(j) = b.and_then(|b| self.claimant(i, side, t, &b)) {
-                            self.work[j].accepted = false;
-                            self.work[j].est = None;
-                            self.work[j].reason = Some(super::Reason::Hidden);
-                            for s in [Side::Left, Side::Right] {
-                                if self.work[j].live[s.index()] {
-                                    self.veto(j, s, left, right);
-                                }
-                            }
+                            self.hide(j, left, right);
                         }
                     }
                     self.take(i, lb, rb, &pairing, left, right, lf, rf, cal);
