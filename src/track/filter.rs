@@ -170,9 +170,9 @@ impl CameraTracker {
 }
 
 /// Whether a same-colour sibling of marker `i` (last at `own`) was lost within
-/// [`HIDDEN_FRAMES`] where `i` was (within two of `i`'s sizes and 2 px, as
-/// `MarkerTrack::noise_beside` counts a sibling beside): it is hidden behind `i`'s ball,
-/// and will come out from behind it as one region with it.
+/// [`HIDDEN_FRAMES`] beside where `i` was (`MarkerTrack::beside`, as the noise counts a
+/// sibling beside): it is hidden behind `i`'s ball, and will come out from behind it as
+/// one region with it.
 fn sibling_hidden_beside(
     markers: &[MarkerTrack],
     groups: &[super::Group],
@@ -181,14 +181,13 @@ fn sibling_hidden_beside(
     now: u64,
 ) -> bool {
     let m = &markers[i];
-    let crowd = (2 * m.size_q8.max(256) + 512) as i64;
     m.p.same_color_restriction
         && groups[m.group].members.iter().any(|&j| {
             let s = &markers[j];
             j != i
                 && s.state == MarkerState::Lost
                 && s.last_known.is_some_and(|(p, at)| {
-                    now.saturating_sub(at) <= HIDDEN_FRAMES && p.dist2(own) < crowd * crowd
+                    now.saturating_sub(at) <= HIDDEN_FRAMES && m.beside(own, p)
                 })
         })
 }

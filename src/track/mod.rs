@@ -292,12 +292,18 @@ impl MarkerTrack {
     /// holds, decides which ball is whose when they part) rather than followed to its last
     /// sliver and on to the sibling in front of it.
     fn noise_beside(&self, own: Point, siblings: &[Point]) -> (i32, i32) {
-        let crowd = (2 * self.size_q8.max(256) + 512) as i64;
-        if siblings.iter().any(|s| s.dist2(own) < crowd * crowd) {
+        if siblings.iter().any(|&s| self.beside(own, s)) {
             (self.pos_mult, self.vel_mult)
         } else {
             self.noise()
         }
+    }
+
+    /// Whether a same-colour sibling at `other` is beside this marker at `own`: within
+    /// two of its sizes + 2 px.
+    fn beside(&self, own: Point, other: Point) -> bool {
+        let crowd = (2 * self.size_q8.max(256) + 512) as i64;
+        other.dist2(own) < crowd * crowd
     }
 
     /// Takes this frame's measured radius `r` (Q8 px) and updates the size.
