@@ -515,7 +515,6 @@ fn a_region_of_a_marker_colour_in_the_room_at_the_start_is_a_distractor() {
         .iter()
         .find(|d| d.group == rig.assoc.group[5])
         .unwrap();
-    assert_eq!(d.group, rig.assoc.group[5]);
     assert!(d.centre.distance(cushion) < 0.1, "{d:?}");
     // A point at its corner is the cushion; a hand 0.6 m in front of it is not.
     let corner = cushion + DVec3::new(0.14, 0.14, 0.0);
@@ -712,11 +711,12 @@ fn tracks_alone_do_not_exchange_two_hands_the_arms_say_are_right() {
     both_hands_tracked_at(&v, &end);
 }
 
-/// The centroid and the area-equivalent radius (px) of the pixels of a disk of radius
-/// `r` at the origin (`Some`), of a disk at `(dx, 0)` outside it (`None`), each kept by
-/// `keep`: what a filter holding that part measures.
-fn part_of_ball(r: f64, rear: Option<f64>, keep: impl Fn(f64, f64) -> bool) -> (DVec3, f64) {
-    let (mut sum, mut n) = (DVec3::ZERO, 0.0);
+/// The centroid and the area-equivalent radius (px) of the pixels kept by `keep` of the
+/// front ball, a disk of radius `r` at the origin (`rear` `None`), or of the part of a
+/// rear ball of that radius at `(dx, 0)` outside it (`rear` `Some(dx)`): what a filter
+/// holding that part measures.
+fn part_of_ball(r: f64, rear: Option<f64>, keep: impl Fn(f64, f64) -> bool) -> (DVec2, f64) {
+    let (mut sum, mut n) = (DVec2::ZERO, 0.0);
     let reach = (3.0 * r) as i32;
     for y in -reach..=reach {
         for x in -reach..=reach {
@@ -727,7 +727,7 @@ fn part_of_ball(r: f64, rear: Option<f64>, keep: impl Fn(f64, f64) -> bool) -> (
                 Some(dx) => !in_front && (x - dx).powi(2) + y * y <= r * r,
             };
             if on && keep(x, y) {
-                sum += DVec3::new(x, y, 0.0);
+                sum += DVec2::new(x, y);
                 n += 1.0;
             }
         }
@@ -749,9 +749,9 @@ fn two_filters_on_halves_of_one_ball_share_it_and_a_crescent_coming_out_does_not
     // The rear ball coming out, 0.6 of it in sight beside the front one: its filter holds
     // its crescent (shrunk), the front filter the front ball, whole or (sharing some of
     // its pixels) shrunk too: the crescent's centre is beyond the reach.
+    let (front, rf) = part_of_ball(r, None, |_, _| true);
     for (gap, shown) in [(r, 0.61), (1.4 * r, 0.83)] {
         let (crescent, rc) = part_of_ball(r, Some(gap), |_, _| true);
-        let (front, rf) = part_of_ball(r, None, |_, _| true);
         let d = crescent.distance(front);
         assert!((rc / r).powi(2) > shown - 0.05, "{rc}");
         for held in [rf, 0.7 * r] {
