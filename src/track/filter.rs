@@ -322,9 +322,9 @@ fn refine<T: AsRef<[u8]>>(
     let mut grid = [OUTSIDE; SIDE * SIDE];
     let (ox, oy) = (wx - rw, wy - rw);
     let (mut ring_px, mut ring_hit, mut marked) = (0u32, 0u32, 0u32);
-    let mut weights = [0u16; SIDE];
     let hole_max = disk.max(2);
     let (y0, y1) = ((wy - rw).max(0), (wy + rw).min(frame.height() as i32 - 1));
+    let (ring_in2, r2) = (ring_in * ring_in, r * r);
     for y in y0..=y1 {
         let row = frame.row(y as u32);
         let dy = y - wy;
@@ -332,64 +332,32 @@ fn refine<T: AsRef<[u8]>>(
         let half = isqrt((rw * rw - dy * dy) as u64) as i32;
         let x0 = (wx - half).max(0);
         let x1 = (wx + half).min(frame.width() as i32 - 1);
-        for x in x0..=x1 {
-            // The ring is measured around the estimate, within its own window.
-            let (dx, dyc) = (x - cx, y - cy);
-            let d2c = dx * dx + dyc * dyc;
-            let in_ring = d2c > ring_in * ring_in && d2c <= r * r;
-            ring_px += u32::from(in_ring);
-            let slot = &mut weights[(x - x0) as usize];
-            *slot = 0;
-            let Some(px) = chroma_sited(row, x) else {
-                continue;
-            };
-            // The quantised table rejects most background pixels for one load.
-            if table.lookup_reach(px[0], px[1], px[2]) & bit == 0 {
-                continue;
-            }
-            let d2 = m.model.distance2(&crate::color::features(px));
-            if d2 >= m.region_d2 {
-                continue;
-            }
-            if !siblings.is_empty() {
-                let q = Point::from_px(x, y);
-                let d_own = c.dist2(q);
-                if siblings.iter().any(|s| s.dist2(q) < d_own) {
-                    continue;
-                }
-            }
-            let w = if d2 <= core2 {
-                256
-            } else {
-                ((m.region_d2 - d2) as u64 * 256 / ramp as u64) as u16
-            };
-            *slot = w;
-            if w >= 128 {
-                ring_hit += u32::from(in_ring);
-            }
-        }
+        // The ring is measured around the estimate, within its own window: its pixels on
+        // this chord are counted from the row's two chords of it, its hits below.
+        let dyc = y - cy;
+        ring_px += ring_on_row(x0, x1, cx, dyc * dyc, ring_in2, r2);
         let g = (y - oy) as usize * SIDE;
+        let cells = &mut grid[g + (x0 - ox) as usize..=g + (x1 - ox) as usize];
         // Holes in a row's run up to a ball's radius long (a highlight, noise) are filled;
         // a longer gap is between two objects.
-        let mut last_member = i32::MIN;
-        for x in x0..=x1 {
-            let w = weights[(x - x0) as usize];
+        let mut last_member = None;
+        for (k, x) in (x0..=x1).enumerate() {
+            let w = member(m, table, bit, row, (x, y), c, siblings, (core2, ramp));
             if w >= 128 {
-                let gap = if last_member == i32::MIN {
-                    0
-                } else {
-                    x - last_member - 1
-                };
-                if gap > 0 && gap <= hole_max {
-                    for h in last_member + 1..x {
-                        let cell = &mut grid[g + (h - ox) as usize];
-                        marked += u32::from(*cell == 0);
-                        *cell = 256;
+                let d2c = (x - cx) * (x - cx) + dyc * dyc;
+                ring_hit += u32::from(d2c > ring_in2 && d2c <= r2);
+                if let Some(last) = last_member {
+                    let gap = k - last - 1;
+                    if gap > 0 && gap <= hole_max as usize {
+                        for cell in &mut cells[last + 1..k] {
+                            marked += u32::from(*cell == 0);
+                            *cell = 256;
+                        }
                     }
                 }
-                last_member = x;
+                last_member = Some(k);
             }
-            grid[g + (x - ox) as usize] = w;
+            cells[k] = w;
             marked += u32::from(w != 0);
         }
     }
@@ -481,18 +449,21 @@ fn refine<T: AsRef<[u8]>>(
     let (bx0, bx1) = (xa.max((cxq - bound) >> 8), xb.min(((cxq + bound) >> 8) + 1));
     let (by0, by1) = (y0.max((cyq - bound) >> 8), y1.min(((cyq + bound) >> 8) + 1));
     for y in by0..=by1 {
-        let g = (y - oy) as usize * SIDE;
-        let row = frame.row(y as u32);
-        for x in bx0..=bx1 {
-            let w = grid[g + (x - ox) as usize];
-            if w == OUTSIDE {
-                continue;
-            }
-            let d2 = centre.dist2_px(x, y);
-            if w >= 128 && d2 <= reach * reach {
-                area += 1;
-            }
-            if sampling && d2 <= inner * inner {
+        let g = (y - oy) as isize * SIDE as isize - ox as isize;
+        let cell = |x: i32| grid[(g + x as isize) as usize];
+        let dy = (y as i64) * 256 - cyq as i64;
+        let (al, ar) = chord(cxq as i64, reach * reach - dy * dy, bx0, bx1);
+        area += (al..=ar)
+            .filter(|&x| (128..OUTSIDE).contains(&cell(x)))
+            .count() as u32;
+        if sampling {
+            let row = frame.row(y as u32);
+            let (il, ir) = chord(cxq as i64, inner * inner - dy * dy, bx0, bx1);
+            for x in il..=ir {
+                let w = cell(x);
+                if w == OUTSIDE {
+                    continue;
+                }
                 if let Some(px) = chroma_sited(row, x) {
                     m.follow.observe(px);
                     disk_px += 1;
@@ -516,6 +487,61 @@ fn refine<T: AsRef<[u8]>>(
         ring,
         merged: false,
     }
+}
+
+/// The membership (0..=256) of pixel `(x, y)` of `row` in marker `m`'s colour region
+/// around `c` (see [`refine`]): 0 unless the table's reach plane has the group's `bit`,
+/// its `d²` is under the region's and no same-colour sibling is nearer; 256 within
+/// `core2`, a ramp of width `ramp` down to the region's edge.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn member(
+    m: &MarkerTrack,
+    table: &RegionTable,
+    bit: u16,
+    row: &[u8],
+    (x, y): (i32, i32),
+    c: Point,
+    siblings: &[Point],
+    (core2, ramp): (u32, u32),
+) -> u16 {
+    let Some(px) = chroma_sited(row, x) else {
+        return 0;
+    };
+    // The quantised table rejects most background pixels for one load.
+    if table.lookup_reach(px[0], px[1], px[2]) & bit == 0 {
+        return 0;
+    }
+    let d2 = m.model.distance2(&crate::color::features(px));
+    if d2 >= m.region_d2 {
+        return 0;
+    }
+    if !siblings.is_empty() {
+        let q = Point::from_px(x, y);
+        let d_own = c.dist2(q);
+        if siblings.iter().any(|s| s.dist2(q) < d_own) {
+            return 0;
+        }
+    }
+    if d2 <= core2 {
+        256
+    } else {
+        ((m.region_d2 - d2) as u64 * 256 / ramp as u64) as u16
+    }
+}
+
+/// How many of the pixels `x0..=x1` of a row `dy2 = dy²` from `cx`'s row lie in the ring
+/// `ring_in2 < d² <= r2` around it (`ring_in2 <= r2`): the row's chord of the outer circle
+/// less that of the inner one.
+fn ring_on_row(x0: i32, x1: i32, cx: i32, dy2: i32, ring_in2: i32, r2: i32) -> u32 {
+    let chord = |reach2: i32| -> u32 {
+        if reach2 < 0 {
+            return 0;
+        }
+        let half = isqrt(reach2 as u64) as i32;
+        ((cx + half).min(x1) - (cx - half).max(x0) + 1).max(0) as u32
+    };
+    chord(r2 - dy2) - chord(ring_in2 - dy2)
 }
 
 /// Pixel `x` of a YUYV row as `(Y, Cb, Cr)` with its chroma interpolated to the pixel's
@@ -775,11 +801,12 @@ fn shift(grid: &[u16], window: [i32; 6], kernel: Option<(Point, i32)>) -> Option
         (xa, xb) = (xa.max(cx - reach), xb.min(cx + reach + 1));
         (y0, y1) = (y0.max(cy - reach), y1.min(cy + reach + 1));
     }
-    let (mut sw, mut sx, mut sy) = (0i64, 0i64, 0i64);
-    let mut add = |w: i64, x: i32, y: i32| {
-        sw += w;
-        sx += w * x as i64;
-        sy += w * y as i64;
+    // Σw, Σw·x, Σw·y.
+    let mut acc = [0i64; 3];
+    let add = |acc: &mut [i64; 3], w: i64, x: i32, y: i32| {
+        acc[0] += w;
+        acc[1] += w * x as i64;
+        acc[2] += w * y as i64;
     };
     match kernel {
         None => {
@@ -788,7 +815,7 @@ fn shift(grid: &[u16], window: [i32; 6], kernel: Option<(Point, i32)>) -> Option
                 for x in xa..=xb {
                     let w = grid[g + (x - ox) as usize];
                     if w != 0 && w != OUTSIDE {
-                        add(w as i64, x, y);
+                        add(&mut acc, w as i64, x, y);
                     }
                 }
             }
@@ -797,37 +824,51 @@ fn shift(grid: &[u16], window: [i32; 6], kernel: Option<(Point, i32)>) -> Option
             let (lo, hi) = ((k - 128) as i64, (k + 128) as i64);
             let (cx, cy) = (c.x.to_bits() as i64, c.y.to_bits() as i64);
             for y in y0..=y1 {
-                // Squared distances in Q8², as `Point::dist2_px`.
+                // Squared distances in Q8², as `Point::dist2_px`: the row's cells nearer
+                // than `hi` weigh, those within `lo` fully, the rest on the ramp.
                 let dy = (y as i64) * 256 - cy;
-                let rest = hi * hi - dy * dy;
-                if rest <= 0 {
-                    continue; // the whole row is outside the kernel
+                let (xl, xr) = chord(cx, hi * hi - dy * dy - 1, xa, xb);
+                if xl > xr {
+                    continue;
                 }
-                // The row's chord of the kernel, a pixel wider each side (the test below
-                // is the exact one).
-                let half = isqrt(rest as u64) as i64 + 1;
-                let xl = xa.max(((cx - half) >> 8) as i32);
-                let xr = xb.min(((cx + half) >> 8) as i32 + 1);
-                let g = (y - oy) as usize * SIDE;
-                for x in xl..=xr {
-                    let w = grid[g + (x - ox) as usize];
-                    if w == 0 || w == OUTSIDE {
-                        continue;
+                let (fl, fr) = chord(cx, lo * lo - dy * dy, xl, xr);
+                let g = (y - oy) as isize * SIDE as isize - ox as isize;
+                let cell = |x: i32| grid[(g + x as isize) as usize];
+                let mut ramp = |x: i32| {
+                    let w = cell(x);
+                    if w != 0 && w != OUTSIDE {
+                        let dx = (x as i64) * 256 - cx;
+                        let d = dx * dx + dy * dy;
+                        add(
+                            &mut acc,
+                            w as i64 * (hi - isqrt(d as u64) as i64) / 256,
+                            x,
+                            y,
+                        );
                     }
-                    let dx = (x as i64) * 256 - cx;
-                    let d = dx * dx + dy * dy;
-                    let w = w as i64;
-                    if d >= hi * hi {
-                        continue;
-                    } else if d > lo * lo {
-                        add(w * (hi - isqrt(d as u64) as i64) / 256, x, y);
-                    } else {
-                        add(w, x, y);
-                    }
+                };
+                if fl > fr {
+                    (xl..=xr).for_each(&mut ramp);
+                    continue;
                 }
+                (xl..fl).for_each(&mut ramp);
+                (fr + 1..=xr).for_each(&mut ramp);
+                // The flat inside: sums of the weights and of their offsets from `fl`.
+                let (mut s, mut so) = (0u32, 0u32);
+                for (j, x) in (fl..=fr).enumerate() {
+                    let w = cell(x);
+                    let w = if w == OUTSIDE { 0 } else { w as u32 };
+                    s += w;
+                    so += w * j as u32;
+                }
+                let s = s as i64;
+                acc[0] += s;
+                acc[1] += so as i64 + s * fl as i64;
+                acc[2] += s * y as i64;
             }
         }
     }
+    let [sw, sx, sy] = acc;
     (sw > 0).then(|| {
         (
             Point::from_bits(
@@ -837,6 +878,20 @@ fn shift(grid: &[u16], window: [i32; 6], kernel: Option<(Point, i32)>) -> Option
             sw,
         )
     })
+}
+
+/// The pixels `x` of `lo..=hi` whose Q8 offset `256·x − c` squared is at most `reach2`
+/// (empty, `l > r`, for a negative `reach2`).
+#[inline]
+fn chord(c: i64, reach2: i64, lo: i32, hi: i32) -> (i32, i32) {
+    if reach2 < 0 {
+        return (hi + 1, hi);
+    }
+    let half = isqrt(reach2 as u64) as i64;
+    // ⌈(c − half) / 256⌉ and ⌊(c + half) / 256⌋.
+    let l = ((c - half + 255) >> 8).max(lo as i64);
+    let r = ((c + half) >> 8).min(hi as i64);
+    (l as i32, r as i32)
 }
 
 /// Systematic resampling: `n` evenly spaced pointers into the cumulative weights, one
