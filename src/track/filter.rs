@@ -595,31 +595,31 @@ fn fit_disk(grid: &[u16], window: [i32; 6], start: Point, radius: i32) -> (Point
         let (cx, cy) = c.pixel();
         let (mut inside, mut n_in, mut ring, mut n_ring) = (0i64, 0i64, 0i64, 0i64);
         let (qx, qy) = (c.x.to_bits() as i64, c.y.to_bits() as i64);
+        let (xl, xr) = ((cx - reach).max(xa), (cx + reach).min(xb));
         for y in (cy - reach).max(y0)..=(cy + reach).min(y1) {
-            // Only the row's chord of the ring's outer circle can count (a pixel wider
-            // each side; the tests below are the exact ones).
+            // The row's chords of the disk and of the ring's two circles (squared
+            // distances in Q8², as `Point::dist2_px`).
             let dy = (y as i64) * 256 - qy;
-            let rest = ring_hi * ring_hi - dy * dy;
-            if rest < 0 {
-                continue;
-            }
-            let half = isqrt(rest as u64) as i64 + 1;
-            let xl = (cx - reach).max(xa).max(((qx - half) >> 8) as i32);
-            let xr = (cx + reach).min(xb).min(((qx + half) >> 8) as i32 + 1);
-            let g = (y - oy) as usize * SIDE;
-            for x in xl..=xr {
-                let w = grid[g + (x - ox) as usize];
-                if w == OUTSIDE {
-                    continue;
+            let g = (y - oy) as isize * SIDE as isize - ox as isize;
+            let span = |(l, r): (i32, i32)| -> (i64, i64) {
+                if l > r {
+                    return (0, 0);
                 }
-                let d = c.dist2_px(x, y);
-                if d <= r_in * r_in {
-                    inside += w as i64;
-                    n_in += 1;
-                } else if d > ring_lo * ring_lo && d <= ring_hi * ring_hi {
-                    ring += w as i64;
-                    n_ring += 1;
-                }
+                let at = |x: i32| (g + x as isize) as usize;
+                valid_sum(&grid[at(l)..=at(r)])
+            };
+            let (w, n) = span(chord(qx, r_in * r_in - dy * dy, xl, xr));
+            (inside, n_in) = (inside + w, n_in + n);
+            let (ol, or) = chord(qx, ring_hi * ring_hi - dy * dy, xl, xr);
+            let (il, ir) = chord(qx, ring_lo * ring_lo - dy * dy, ol, or);
+            let parts = if il > ir {
+                [(ol, or), (1, 0)]
+            } else {
+                [(ol, il - 1), (ir + 1, or)]
+            };
+            for part in parts {
+                let (w, n) = span(part);
+                (ring, n_ring) = (ring + w, n_ring + n);
             }
         }
         let fill = (ring * 255).checked_div(n_ring * 256).unwrap_or(255) as u8;
@@ -878,6 +878,18 @@ fn shift(grid: &[u16], window: [i32; 6], kernel: Option<(Point, i32)>) -> Option
             sw,
         )
     })
+}
+
+/// The sum of a grid span's window cells (not [`OUTSIDE`]) and how many there are.
+#[inline]
+fn valid_sum(cells: &[u16]) -> (i64, i64) {
+    let (mut sum, mut n) = (0u32, 0u32);
+    for &w in cells {
+        let valid = w != OUTSIDE;
+        sum += if valid { w as u32 } else { 0 };
+        n += u32::from(valid);
+    }
+    (sum as i64, n as i64)
 }
 
 /// The pixels `x` of `lo..=hi` whose Q8 offset `256·x − c` squared is at most `reach2`
