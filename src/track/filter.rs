@@ -340,9 +340,14 @@ fn refine<T: AsRef<[u8]>>(
         let cells = &mut grid[g + (x0 - ox) as usize..=g + (x1 - ox) as usize];
         // Holes in a row's run up to a ball's radius long (a highlight, noise) are filled;
         // a longer gap is between two objects.
+        // The same-colour restriction on this row, one line per sibling.
+        let mut nearer: HVec<(i64, i64), { MAX_MARKERS + MAX_FIXED }> = HVec::new();
+        for &s in siblings {
+            let _ = nearer.push(nearer_on_row(c, s, y));
+        }
         let mut last_member = None;
         for (k, x) in (x0..=x1).enumerate() {
-            let w = member(m, table, bit, row, (x, y), c, siblings, (core2, ramp));
+            let w = member(m, table, bit, row, x, &nearer, (core2, ramp));
             if w >= 128 {
                 let d2c = (x - cx) * (x - cx) + dyc * dyc;
                 ring_hit += u32::from(d2c > ring_in2 && d2c <= r2);
@@ -489,20 +494,18 @@ fn refine<T: AsRef<[u8]>>(
     }
 }
 
-/// The membership (0..=256) of pixel `(x, y)` of `row` in marker `m`'s colour region
-/// around `c` (see [`refine`]): 0 unless the table's reach plane has the group's `bit`,
-/// its `d²` is under the region's and no same-colour sibling is nearer; 256 within
-/// `core2`, a ramp of width `ramp` down to the region's edge.
-#[allow(clippy::too_many_arguments)]
+/// The membership (0..=256) of pixel `x` of `row` in marker `m`'s colour region (see
+/// [`refine`]): 0 unless the table's reach plane has the group's `bit`, its `d²` is under
+/// the region's and no same-colour sibling is nearer (`nearer`, from [`nearer_on_row`]);
+/// 256 within `core2`, a ramp of width `ramp` down to the region's edge.
 #[inline(always)]
 fn member(
     m: &MarkerTrack,
     table: &RegionTable,
     bit: u16,
     row: &[u8],
-    (x, y): (i32, i32),
-    c: Point,
-    siblings: &[Point],
+    x: i32,
+    nearer: &[(i64, i64)],
     (core2, ramp): (u32, u32),
 ) -> u16 {
     let Some(px) = chroma_sited(row, x) else {
@@ -516,18 +519,25 @@ fn member(
     if d2 >= m.region_d2 {
         return 0;
     }
-    if !siblings.is_empty() {
-        let q = Point::from_px(x, y);
-        let d_own = c.dist2(q);
-        if siblings.iter().any(|s| s.dist2(q) < d_own) {
-            return 0;
-        }
+    if nearer.iter().any(|&(a, k)| a * x as i64 + k < 0) {
+        return 0;
     }
     if d2 <= core2 {
         256
     } else {
         ((m.region_d2 - d2) as u64 * 256 / ramp as u64) as u16
     }
+}
+
+/// The pixels `x` of row `y` nearer a same-colour sibling at `s` than to the estimate
+/// `c` (`s.dist2(q) < c.dist2(q)` for `q = (x, y)`, Q8²) are those where `a·x + k < 0`:
+/// the difference of the two squared distances is linear in `q`. Returns `(a, k)`.
+fn nearer_on_row(c: Point, s: Point, y: i32) -> (i64, i64) {
+    let [cx, cy, sx, sy] = [c.x, c.y, s.x, s.y].map(|v| v.to_bits() as i64);
+    let qy = (y as i64) << 8;
+    let a = 512 * (cx - sx);
+    let k = sx * sx - cx * cx + sy * sy - cy * cy + 2 * qy * (cy - sy);
+    (a, k)
 }
 
 /// How many of the pixels `x0..=x1` of a row `dy2 = dy²` from `cx`'s row lie in the ring
@@ -927,7 +937,64 @@ fn resample(m: &mut MarkerTrack, sum: u64, rng: &mut Pcg32) {
 
 #[cfg(test)]
 mod tests {
-    use super::isqrt;
+    use super::*;
+
+    #[test]
+    fn a_row_line_tells_the_pixels_nearer_a_sibling() {
+        // Against the two squared distances, over estimates and siblings in and off the
+        // frame, sub-pixel and whole, near and far apart (and equal: nothing is nearer).
+        let points = [
+            (0, 0),
+            (5, 3),
+            (-700, 260),
+            (163_840, 122_880),
+            (1500, 1501),
+            (1501, 1500),
+        ];
+        for &(cx, cy) in &points {
+            for &(sx, sy) in &points {
+                let (c, s) = (Point::from_bits(cx, cy), Point::from_bits(sx, sy));
+                for y in [-3, 0, 5, 6, 479] {
+                    let (a, k) = nearer_on_row(c, s, y);
+                    for x in [-2, 0, 1, 5, 6, 7, 639] {
+                        let q = Point::from_px(x, y);
+                        let expected = s.dist2(q) < c.dist2(q);
+                        assert_eq!(a * x as i64 + k < 0, expected, "{c:?} {s:?} ({x}, {y})");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_rows_ring_count_is_its_pixels_between_the_circles() {
+        let (cx, ring_in, r) = (20, 6, 11);
+        for dy in -12..=12 {
+            for (x0, x1) in [(0, 40), (15, 22), (25, 40), (31, 35), (9, 9)] {
+                let brute = (x0..=x1)
+                    .filter(|x| {
+                        let d2 = (x - cx) * (x - cx) + dy * dy;
+                        d2 > ring_in * ring_in && d2 <= r * r
+                    })
+                    .count() as u32;
+                let got = ring_on_row(x0, x1, cx, dy * dy, ring_in * ring_in, r * r);
+                assert_eq!(got, brute, "dy {dy} span {x0}..={x1}");
+            }
+        }
+    }
+
+    #[test]
+    fn chords_are_the_pixels_within_reach() {
+        for c in [-300i64, 0, 100, 255, 256, 1000, 1023] {
+            for reach2 in [-1i64, 0, 1, 255 * 255, 256 * 256, 700 * 700, 5000 * 5000] {
+                let (l, r) = chord(c, reach2, -4, 12);
+                for x in -4..=12 {
+                    let inside = ((x as i64) * 256 - c).pow(2) <= reach2;
+                    assert_eq!((l..=r).contains(&x), inside, "c {c} reach2 {reach2} x {x}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn isqrt_is_the_integer_root() {
