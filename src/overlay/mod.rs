@@ -41,7 +41,7 @@ pub mod image;
 use embedded_graphics::mono_font::{ascii::FONT_6X10, MonoTextStyle, MonoTextStyleBuilder};
 use embedded_graphics::pixelcolor::Rgb888;
 use embedded_graphics::prelude::*;
-use embedded_graphics::primitives::{Arc, Circle, Line, PrimitiveStyle};
+use embedded_graphics::primitives::{Arc, Circle, Line, PrimitiveStyle, Rectangle};
 use embedded_graphics::text::{Baseline, Text};
 
 pub use canvas::YuyvCanvas;
@@ -257,6 +257,8 @@ impl Overlay {
             .text_color(REJECTED_COLOR)
             .background_color(Rgb888::BLACK)
             .build();
+        // Labels drawn so far, so that a tracked marker's label goes where none is.
+        let mut placed: heapless::Vec<Rectangle, { 2 * track::MAX_MARKERS }> = heapless::Vec::new();
         for (i, view) in views.iter().enumerate().take(n) {
             if view.state != MarkerState::Lost {
                 continue;
@@ -285,6 +287,8 @@ impl Overlay {
             }
             // Under the circle: the lost marker's neighbours along the limb are to its sides.
             let at = c + Point::new(-(LOST_RADIUS_PX as i32), LOST_RADIUS_PX as i32 + 2);
+            let chars = self.markers[i].name.len() + 1 + label.len();
+            let _ = placed.push(label_box(at, chars));
             let next = Text::with_baseline(&self.markers[i].name, at, style, Baseline::Top)
                 .draw(target)?;
             let next = Text::with_baseline(" ", next, style, Baseline::Top).draw(target)?;
@@ -315,8 +319,10 @@ impl Overlay {
                 .text_color(Rgb888::WHITE)
                 .background_color(self.markers[i].color)
                 .build();
-            let at = c + Point::new(CROSS_HALF_PX - 2, -CROSS_HALF_PX - 6);
-            Text::with_baseline(&self.markers[i].name, at, label, Baseline::Top).draw(target)?;
+            let name = &self.markers[i].name;
+            let at = place_label(c, name.len(), &placed);
+            let _ = placed.push(label_box(at, name.len()));
+            Text::with_baseline(name, at, label, Baseline::Top).draw(target)?;
         }
 
         let style = MonoTextStyleBuilder::new()
@@ -340,9 +346,56 @@ impl Overlay {
     }
 }
 
+/// The box a label of `chars` characters of [`FONT_6X10`] covers with its top left at `at`.
+fn label_box(at: Point, chars: usize) -> Rectangle {
+    let (w, h) = (
+        FONT_6X10.character_size.width,
+        FONT_6X10.character_size.height,
+    );
+    Rectangle::new(at, Size::new(w * chars as u32, h))
+}
+
+/// Where the label (`chars` characters) of a tracked marker drawn at `c` goes: to the upper
+/// right of its cross, or else the first of upper left, lower right and lower left that
+/// overlaps no label `placed` (two markers side by side would otherwise print their names
+/// over each other); upper right when all do.
+fn place_label(c: Point, chars: usize, placed: &[Rectangle]) -> Point {
+    let w = label_box(c, chars).size.width as i32;
+    let (right, left) = (CROSS_HALF_PX - 2, -(CROSS_HALF_PX - 2) - w);
+    let (up, down) = (-CROSS_HALF_PX - 6, CROSS_HALF_PX - 4);
+    let free = |at: Point| {
+        let b = label_box(at, chars);
+        placed.iter().all(|p| p.intersection(&b).is_zero_sized())
+    };
+    [(right, up), (left, up), (right, down), (left, down)]
+        .into_iter()
+        .map(|(dx, dy)| c + Point::new(dx, dy))
+        .find(|&at| free(at))
+        .unwrap_or(c + Point::new(right, up))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn labels_of_markers_side_by_side_do_not_overlap() {
+        // Two hands 12 px apart: the second name goes where the first is not.
+        let (a, b) = (Point::new(100, 100), Point::new(112, 100));
+        let first = place_label(a, 6, &[]);
+        assert_eq!(first, a + Point::new(CROSS_HALF_PX - 2, -CROSS_HALF_PX - 6));
+        let placed = [label_box(first, 6)];
+        let second = place_label(b, 6, &placed);
+        assert!(label_box(second, 6)
+            .intersection(&placed[0])
+            .is_zero_sized());
+        // Far apart, both keep the upper right.
+        let far = Point::new(300, 100);
+        assert_eq!(place_label(far, 6, &placed), far + (first - a));
+        // Nowhere free: the upper right, as before.
+        let everywhere = [Rectangle::new(Point::new(0, 0), Size::new(640, 480))];
+        assert_eq!(place_label(b, 6, &everywhere), b + (first - a));
+    }
     use crate::color::rgb_to_ycbcr;
     use crate::track::params::MarkerParams;
 
