@@ -560,6 +560,11 @@ impl Assoc {
     /// marker's own prediction put it (at least two such terms, all consistent, as a
     /// view tracked alone is checked), with the marker's size at that depth, and not on a
     /// known distractor, is taken as its view there. The cheapest over both views.
+    ///
+    /// With no accepted neighbour (a hand whose elbow is seen by one camera too, both
+    /// behind the back from the other), an accepted marker two segments away (the
+    /// shoulder, [`Assoc::chain_reach`]) counts as the second term: the prediction
+    /// places the point on the ray, within both segments' reach of it.
     fn recover_single(
         &self,
         i: usize,
@@ -570,9 +575,16 @@ impl Assoc {
     ) -> Option<(Side, Blob)> {
         let g = left.group_of(i)?;
         let (shells, near) = self.constraints(i);
-        let terms = shells.len() + usize::from(near.is_some());
+        // Without an accepted neighbour, one two segments away bounds how far the marker
+        // may be (its prediction must place it then).
+        let chain = if shells.is_empty() && near.is_some() {
+            self.chain_reach(i)
+        } else {
+            None
+        };
+        let terms = shells.len() + usize::from(near.is_some()) + usize::from(chain.is_some());
         let age = self.frame.saturating_sub(self.memory[i].at);
-        if terms < 2 || shells.is_empty() || age > SINGLE_AGE_FRAMES {
+        if terms < 2 || (shells.is_empty() && chain.is_none()) || age > SINGLE_AGE_FRAMES {
             return None;
         }
         // Unambiguous only: every same-colour sibling is placed in both views (one ray
@@ -605,6 +617,9 @@ impl Assoc {
                     continue;
                 }
                 let x = origin + dir * d;
+                if chain.is_some_and(|(anchor, reach)| x.distance(anchor) > reach) {
+                    continue;
+                }
                 let z = cam.to_camera(x).z;
                 let k = super::start::blob_radius_px(b) * z / cam.fx / radius_m;
                 if !(1.0 / RADIUS_FACTOR..=RADIUS_FACTOR).contains(&k) {

@@ -1,7 +1,7 @@
 //! The association stage on hand-made stereo frames: balls drawn as flat disks where two
 //! calibrated cameras see them, a grey room, and distractors placed on purpose.
 
-use glam::DVec3;
+use glam::{DVec2, DVec3};
 
 use super::*;
 use crate::color::rgb_to_ycbcr;
@@ -335,6 +335,37 @@ fn a_view_shown_again_is_found_whatever_depth_its_one_view_gave() {
         v[5].world.unwrap().distance(tpose()[5]) < 0.05,
         "{:?}",
         v[5]
+    );
+}
+
+#[test]
+fn a_hand_seen_by_one_camera_with_its_elbow_is_found_again_in_that_camera() {
+    let mut rig = Rig::new();
+    let balls = person(&tpose());
+    for _ in 0..4 {
+        rig.step(&balls);
+    }
+    assert!(rig.assoc.started());
+    // The right elbow and hand hidden from the left camera: both tracked in the right
+    // view alone, so the hand has no accepted neighbour (its elbow has no 3D point).
+    let hidden = without(&without(&balls, 5), 4);
+    for _ in 0..3 {
+        let v = rig.step_views(&hidden, &balls);
+        assert_eq!(v[4].status, Status::OneView, "{:?}", v[4]);
+        assert_eq!(v[5].status, Status::OneView, "{:?}", v[5]);
+    }
+    // The right camera's filter lets go of the hand (it jumped to something else of its
+    // colour and was dropped there).
+    rig.right.drop_marker(5);
+    // Its prediction and the shoulder, two segments away, place it on the right
+    // camera's ray: found in that view the next frame, on its ball.
+    let v = rig.step_views(&hidden, &balls);
+    assert_eq!(v[5].status, Status::OneView, "{:?}", v[5]);
+    let seen = rig.right.views()[5].position.unwrap();
+    let truth = rig.cal.right.project(tpose()[5]).unwrap();
+    assert!(
+        (DVec2::new(seen.u(), seen.v()) - truth).length() < 1.0,
+        "{seen:?} against {truth:?}"
     );
 }
 
