@@ -261,10 +261,10 @@ fn crossing_320_noise_scaled() {
 /// The long preset at 320x240, the tracker only (the peer's run of it is `dance_320_peer`
 /// and `dance_640`): about 4 s of the default suite natively, minutes under qemu, so the
 /// emulated runs skip it (`common::skip_when_emulated`).
-/// Measured: lost 0.59 % (0.98 % before a hand seen by one camera with its elbow could be
-/// found again through its shoulder; 1.45 % before a marker seen by one camera, and a hand
-/// whose elbow is, could be recovered), 0 swaps, longest wrong run 1 frame, 3D median
-/// 8.2 mm.
+/// Measured: lost 0.59 % (0.98 % before a hand seen by one camera, its elbow by one too,
+/// could be found again through its shoulder; 1.45 % before a marker seen by one camera,
+/// and a hand whose elbow is, could be recovered), 0 swaps, longest wrong run 1 frame, 3D
+/// median 8.2 mm.
 #[test]
 fn dance_320() {
     if common::skip_when_emulated(
@@ -331,9 +331,9 @@ fn crossing_640() {
     assert_targets(&ours, 640, &TARGETS);
 }
 
-/// Measured: lost 0.48 % (0.39 % before a hand seen by one camera with its elbow could be
-/// found again through its shoulder), 0 swaps, longest wrong run 1 frame, 3D median
-/// 3.1 mm, angle median 0.87 deg.
+/// Measured: lost 0.48 % (0.39 % before a hand seen by one camera, its elbow by one too,
+/// could be found again through its shoulder), 0 swaps, longest wrong run 1 frame, 3D
+/// median 3.1 mm, angle median 0.87 deg.
 #[test]
 #[ignore]
 fn dance_640() {

@@ -561,8 +561,8 @@ impl Assoc {
     /// view tracked alone is checked), with the marker's size at that depth, and not on a
     /// known distractor, is taken as its view there. The cheapest over both views.
     ///
-    /// With no accepted neighbour (a hand whose elbow is seen by one camera too, both
-    /// behind the back from the other), an accepted marker two segments away (the
+    /// With no accepted neighbour (a hand whose elbow is seen by one camera only too: one
+    /// behind a pole from each camera), an accepted marker two segments away (the
     /// shoulder, [`Assoc::chain_reach`]) counts as the second term: the prediction
     /// places the point on the ray, within both segments' reach of it.
     fn recover_single(
