@@ -338,13 +338,13 @@ fn refine<T: AsRef<[u8]>>(
         ring_px += ring_on_row(x0, x1, cx, dyc * dyc, ring_in2, r2);
         let g = (y - oy) as usize * SIDE;
         let cells = &mut grid[g + (x0 - ox) as usize..=g + (x1 - ox) as usize];
-        // Holes in a row's run up to a ball's radius long (a highlight, noise) are filled;
-        // a longer gap is between two objects.
         // The same-colour restriction on this row, one line per sibling.
         let mut nearer: HVec<(i64, i64), { MAX_MARKERS + MAX_FIXED }> = HVec::new();
         for &s in siblings {
             let _ = nearer.push(nearer_on_row(c, s, y));
         }
+        // Holes in a row's run up to a ball's radius long (a highlight, noise) are filled;
+        // a longer gap is between two objects.
         let mut last_member = None;
         for (k, x) in (x0..=x1).enumerate() {
             let w = member(m, table, bit, row, x, &nearer, (core2, ramp));
@@ -544,14 +544,12 @@ fn nearer_on_row(c: Point, s: Point, y: i32) -> (i64, i64) {
 /// `ring_in2 < d² <= r2` around it (`ring_in2 <= r2`): the row's chord of the outer circle
 /// less that of the inner one.
 fn ring_on_row(x0: i32, x1: i32, cx: i32, dy2: i32, ring_in2: i32, r2: i32) -> u32 {
-    let chord = |reach2: i32| -> u32 {
-        if reach2 < 0 {
-            return 0;
-        }
-        let half = isqrt(reach2 as u64) as i32;
-        ((cx + half).min(x1) - (cx - half).max(x0) + 1).max(0) as u32
+    // [`chord`] in whole pixels: a squared reach of `d²` px² is `d² · 65536` in Q8².
+    let pixels = |reach2: i32| {
+        let (l, r) = chord((cx as i64) << 8, (reach2 as i64) << 16, x0, x1);
+        (r - l + 1).max(0) as u32
     };
-    chord(r2 - dy2) - chord(ring_in2 - dy2)
+    pixels(r2 - dy2) - pixels(ring_in2 - dy2)
 }
 
 /// Pixel `x` of a YUYV row as `(Y, Cb, Cr)` with its chroma interpolated to the pixel's
