@@ -154,6 +154,17 @@ impl Rig {
     }
 }
 
+/// A rig started on four frames of the T-pose, and the T-pose's balls.
+fn started_on_tpose() -> (Rig, Vec<(DVec3, [u8; 3])>) {
+    let mut rig = Rig::new();
+    let balls = person(&tpose());
+    for _ in 0..4 {
+        rig.step(&balls);
+    }
+    assert!(rig.assoc.started());
+    (rig, balls)
+}
+
 fn person(points: &[DVec3; 6]) -> Vec<(DVec3, [u8; 3])> {
     points.iter().copied().zip(COLORS).collect()
 }
@@ -263,11 +274,7 @@ fn a_view_on_a_distractor_is_rejected_and_recovered_on_the_epipolar_line() {
 
 #[test]
 fn swapped_hands_in_one_view_are_swapped_back() {
-    let mut rig = Rig::new();
-    let balls = person(&tpose());
-    for _ in 0..4 {
-        rig.step(&balls);
-    }
+    let (mut rig, balls) = started_on_tpose();
     rig.left.swap_markers(2, 5);
     let v = rig.step(&balls);
     // Swapped back, not dropped and found again: no recovery was needed.
@@ -308,12 +315,7 @@ fn a_marker_hidden_at_the_start_is_found_when_it_shows() {
 
 #[test]
 fn a_view_shown_again_is_found_whatever_depth_its_one_view_gave() {
-    let mut rig = Rig::new();
-    let balls = person(&tpose());
-    for _ in 0..4 {
-        rig.step(&balls);
-    }
-    assert!(rig.assoc.started());
+    let (mut rig, balls) = started_on_tpose();
     // The right hand hidden from the left camera only: seen on the right camera's ray,
     // where its depth is what the constraints make it.
     let without = without(&balls, 5);
@@ -340,12 +342,7 @@ fn a_view_shown_again_is_found_whatever_depth_its_one_view_gave() {
 
 #[test]
 fn a_hand_seen_by_one_camera_with_its_elbow_is_found_again_in_that_camera() {
-    let mut rig = Rig::new();
-    let balls = person(&tpose());
-    for _ in 0..4 {
-        rig.step(&balls);
-    }
-    assert!(rig.assoc.started());
+    let (mut rig, balls) = started_on_tpose();
     // The right elbow and hand hidden from the left camera: both tracked in the right
     // view alone, so the hand has no accepted neighbour (its elbow has no 3D point).
     let hidden = without(&without(&balls, 5), 4);
