@@ -314,6 +314,9 @@ struct Memory {
     /// The last triangulated point (`world` may be from one view's ray since: its depth
     /// is what the constraints made it, not where the marker was seen).
     seen_3d: Option<DVec3>,
+    /// The direction of the view's ray `world` was placed on (unit), zero when it is
+    /// triangulated.
+    ray: DVec3,
 }
 
 /// A camera of the rig: 0 = left, 1 = right.
@@ -918,7 +921,8 @@ impl Assoc {
         ))
     }
 
-    /// Where marker `i`'s own motion puts it this frame, and how far off it may be.
+    /// Where marker `i`'s own motion puts it this frame, and how far off it may be
+    /// (farther along the ray of the view it was seen in alone since its last 3D point).
     fn prediction(&self, i: usize) -> Option<Near> {
         let m = &self.memory[i];
         let p = m.world?;
@@ -933,9 +937,15 @@ impl Assoc {
         let speed = m.vel.length();
         let ahead = dt.min(2.0);
         let tol = (0.06 + 1.5 * speed * ahead + REACH_PER_FRAME_M * (dt - 1.0)).min(1.0);
+        // On one view's ray since its last 3D point, its depth is only what the
+        // constraints made it: along that ray it may have gone as far as it can reach.
+        let unseen = m.at.saturating_sub(m.at_3d) as f64;
+        let tol_axis = (tol + REACH_PER_FRAME_M * unseen).min(1.0);
         Some(Near {
             point: p + m.vel * ahead,
             tol,
+            axis: if tol_axis > tol { m.ray } else { DVec3::ZERO },
+            tol_axis,
         })
     }
 
@@ -1142,7 +1152,7 @@ impl Assoc {
         let Some(e) = est else { return 100.0 };
         let mut cost = 0.0;
         if let Some(n) = self.prediction(i) {
-            cost += (e.x.distance(n.point) / n.tol).powi(2);
+            cost += n.ratio(e.x, 0.0).powi(2);
         }
         if let (Some(body), Some(r)) = (self.body, self.role[i]) {
             for (s, seg) in SEGMENTS.iter().enumerate() {
@@ -1529,6 +1539,7 @@ impl Assoc {
             _ => DVec3::ZERO,
         };
         m.world = Some(x);
+        m.ray = DVec3::ZERO;
         m.seen_3d = Some(x);
         m.at = frame;
         m.at_3d = frame;
@@ -1543,6 +1554,7 @@ impl Assoc {
             // a velocity from it.
             let m = &mut self.memory[i];
             m.world = Some(origin + dir * t);
+            m.ray = dir;
             m.vel *= 0.5;
             m.at = self.frame;
         }

@@ -237,7 +237,7 @@ impl Assoc {
             *ok = shells
                 .iter()
                 .all(|s| (x.distance(s.centre) - s.radius).abs() <= 2.0 * s.tol)
-                && near.is_none_or(|n| x.distance(n.point) <= 2.0 * n.tol);
+                && near.is_none_or(|n| n.ratio(x, 0.0) <= 2.0);
         }
         let any = ok.contains(&true);
         let kept = (0..RAY_SAMPLES).filter(|&k| {
@@ -268,7 +268,7 @@ impl Assoc {
         }
         match near {
             Some(n) => {
-                let b = window_of(cam, [(n.point, n.tol + radius)], w, h);
+                let b = window_of(cam, [(n.point, n.reach() + radius)], w, h);
                 hard.and_then(|h| intersect(h, b)).or(hard)
             }
             None => hard,
@@ -991,8 +991,7 @@ pub(super) fn constraint_cost(
     }
     if let Some(n) = near {
         let d = x - n.point;
-        let tol = n.tol + STEREO_SIGMAS * p.sigma_along(d.normalize_or(DVec3::X));
-        let r = d.length() / tol;
+        let r = n.ratio(x, STEREO_SIGMAS * p.sigma_along(d.normalize_or(DVec3::X)));
         if r > limit {
             return None;
         }

@@ -367,6 +367,34 @@ fn a_hand_seen_by_one_camera_with_its_elbow_is_found_again_in_that_camera() {
 }
 
 #[test]
+fn a_view_shown_again_is_found_along_the_ray_its_one_view_left_unsure() {
+    let (mut rig, balls) = started_on_tpose();
+    // The right elbow and hand hidden from the left camera: both tracked in the right
+    // view alone, the hand with no accepted neighbour, its prediction its only check.
+    let hidden = without(&without(&balls, 5), 4);
+    for _ in 0..5 {
+        let v = rig.step_views(&hidden, &balls);
+        assert_eq!(v[5].status, Status::OneView, "{:?}", v[5]);
+    }
+    // Say its depth on the right camera's ray went wrong (a view biased by a pole gave
+    // it a velocity in depth just before): 0.35 m too near.
+    let (origin, dir) = ray(&rig.cal.right, rig.right.views()[5].position.unwrap());
+    let m = &mut rig.assoc.memory[5];
+    let t = (tpose()[5] - origin).length();
+    m.world = Some(origin + dir * (t - 0.35));
+    m.vel = DVec3::ZERO;
+    // The hand shows to the left camera again, its elbow still hidden from it: found in
+    // the frame it shows, where both views put it.
+    let v = rig.step_views(&without(&balls, 4), &balls);
+    assert_eq!(v[5].status, Status::Tracked, "{:?}", v[5]);
+    assert!(
+        v[5].world.unwrap().distance(tpose()[5]) < 0.05,
+        "{:?}",
+        v[5]
+    );
+}
+
+#[test]
 fn a_depth_order_needs_the_two_balls_apart_in_both_images() {
     let rig = Rig::new();
     let cal = rig.cal;

@@ -248,11 +248,43 @@ pub struct Shell {
     pub tol: f64,
 }
 
-/// A position a point should be near, within `tol` (one "unit" of cost).
+/// A position a point should be near, within `tol` (one "unit" of cost), or within
+/// `tol_axis` along `axis`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Near {
     pub point: DVec3,
     pub tol: f64,
+    /// A direction the position is known less well along (unit), or zero: a marker seen
+    /// in one view lately lies on that view's ray at a depth only the constraints gave it.
+    pub axis: DVec3,
+    /// The tolerance along `axis` (at least `tol`).
+    pub tol_axis: f64,
+}
+
+impl Near {
+    /// Within `tol` of `point` in every direction.
+    pub fn round(point: DVec3, tol: f64) -> Near {
+        Near {
+            point,
+            tol,
+            axis: DVec3::ZERO,
+            tol_axis: tol,
+        }
+    }
+
+    /// How far `x` is from the point in tolerances, each widened by `pad`: along `axis` in
+    /// `tol_axis + pad`, across it in `tol + pad` (1 is at the tolerance's edge).
+    pub fn ratio(&self, x: DVec3, pad: f64) -> f64 {
+        let d = x - self.point;
+        let along = d.dot(self.axis);
+        let across = (d - self.axis * along).length_squared();
+        (across / (self.tol + pad).powi(2) + along * along / (self.tol_axis + pad).powi(2)).sqrt()
+    }
+
+    /// The radius of a sphere about `point` that holds every point within tolerance.
+    pub fn reach(&self) -> f64 {
+        self.tol.max(self.tol_axis)
+    }
 }
 
 /// The best point on the ray `origin + t·dir` (`dir` unit, `t` in `t_range`) for the
@@ -281,7 +313,7 @@ pub fn best_on_ray(
             c += r * r;
         }
         if let Some(n) = near {
-            let r = x.distance(n.point) / n.tol;
+            let r = n.ratio(x, 0.0);
             c += r * r;
         }
         c
@@ -426,6 +458,28 @@ mod tests {
     }
 
     #[test]
+    fn a_prediction_is_looser_along_its_axis() {
+        let p = DVec3::new(0.0, 1.0, 2.0);
+        let round = Near::round(p, 0.1);
+        let x = p + DVec3::new(0.03, 0.0, 0.04);
+        assert!((round.ratio(x, 0.0) - 0.5).abs() < 1e-12);
+        assert!((round.ratio(x, 0.1) - 0.25).abs() < 1e-12);
+        assert_eq!(round.reach(), 0.1);
+        // Known to 0.1 across the z axis, to 0.4 along it.
+        let ray = Near {
+            axis: DVec3::Z,
+            tol_axis: 0.4,
+            ..round
+        };
+        assert!((ray.ratio(p + DVec3::Z * 0.3, 0.0) - 0.75).abs() < 1e-12);
+        assert!((ray.ratio(p + DVec3::X * 0.3, 0.0) - 3.0).abs() < 1e-12);
+        // Both parts add in quadrature: (0.3 / 0.4, 0.05 / 0.1) -> sqrt(0.5625 + 0.25).
+        let r = ray.ratio(p + DVec3::new(0.05, 0.0, 0.3), 0.0);
+        assert!((r - 0.8125f64.sqrt()).abs() < 1e-12, "{r}");
+        assert_eq!(ray.reach(), 0.4);
+    }
+
+    #[test]
     fn best_on_ray_finds_the_shell_crossing_nearest_the_prediction() {
         // Ray from a camera at z = 2.5 along -z through x = 0.5: the shell of radius 0.3
         // around (0.2, 0, 0) is crossed at z = 0 exactly (|x - c| = 0.3).
@@ -443,10 +497,7 @@ mod tests {
         let (_, c) = best_on_ray(far, dir, (0.3, 8.0), &[shell], None).unwrap();
         assert!(c > 30.0, "{c}");
         // With a prediction it settles near the predicted depth.
-        let near = Near {
-            point: DVec3::new(0.5, 0.0, 0.4),
-            tol: 0.1,
-        };
+        let near = Near::round(DVec3::new(0.5, 0.0, 0.4), 0.1);
         let (t, _) = best_on_ray(origin, dir, (0.3, 8.0), &[], Some(near)).unwrap();
         assert!((t - 2.1).abs() < 1e-3, "{t}");
         assert!(best_on_ray(origin, dir, (0.3, 8.0), &[], None).is_none());
