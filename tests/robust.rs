@@ -261,10 +261,10 @@ fn crossing_320_noise_scaled() {
 /// The long preset at 320x240, the tracker only (the peer's run of it is `dance_320_peer`
 /// and `dance_640`): about 4 s of the default suite natively, minutes under qemu, so the
 /// emulated runs skip it (`common::skip_when_emulated`).
-/// Measured: lost 0.59 % (0.98 % before a hand seen by one camera, its elbow by one too,
-/// could be found again through its shoulder; 1.45 % before a marker seen by one camera,
-/// and a hand whose elbow is, could be recovered), 0 swaps, longest wrong run 1 frame, 3D
-/// median 8.2 mm.
+/// Measured: lost 0.46 % (0.59 % before a prediction from one view's ray was loose along
+/// it; 0.98 % before a hand seen by one camera, its elbow by one too, could be found again
+/// through its shoulder; 1.45 % before a marker seen by one camera, and a hand whose elbow
+/// is, could be recovered), 0 swaps, longest wrong run 1 frame, 3D median 8.1 mm.
 #[test]
 fn dance_320() {
     if common::skip_when_emulated(
@@ -289,8 +289,8 @@ fn dance_320() {
 /// Another seed of the long preset at 320x240 (other noise, blur and drift draws): where
 /// the hands cross in front of the chest the one behind kept the front ball, and the
 /// front one, lost, had to wait for it (before the depth order of the meeting was kept:
-/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 0.48 %, 0 swaps, longest
-/// wrong run 1 frame.
+/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 0.55 % (0.48 % before a
+/// prediction from one view's ray was loose along it), 0 swaps, longest wrong run 1 frame.
 #[test]
 #[ignore]
 fn dance_320_seed_2() {
@@ -331,9 +331,10 @@ fn crossing_640() {
     assert_targets(&ours, 640, &TARGETS);
 }
 
-/// Measured: lost 0.48 % (0.39 % before a hand seen by one camera, its elbow by one too,
-/// could be found again through its shoulder), 0 swaps, longest wrong run 1 frame, 3D
-/// median 3.1 mm, angle median 0.87 deg.
+/// Measured: lost 0.41 % (0.48 % before a prediction from one view's ray was loose along
+/// it, 0.39 % before a hand seen by one camera, its elbow by one too, could be found again
+/// through its shoulder), 0 swaps, longest wrong run 1 frame, back within 3 frames (8
+/// before), 3D median 3.1 mm, angle median 0.87 deg.
 #[test]
 #[ignore]
 fn dance_640() {
