@@ -427,26 +427,36 @@ pub(crate) fn read_text(path: &Path, limit: u64, what: &str) -> std::io::Result<
     })
 }
 
+/// The frame formats a camera may have: an even width in 2..=8192 (YUYV pairs pixels),
+/// a height in 1..=8192 and 1..=1000 frames a second. `Err((key, why))` names the first
+/// value that is not (`width`, `height` or `fps`).
+pub fn check_camera_format(
+    width: u32,
+    height: u32,
+    fps: u32,
+) -> Result<(), (&'static str, String)> {
+    if width == 0 || width % 2 != 0 || width > 8192 {
+        return Err((
+            "width",
+            format!("{width} is not an even number of pixels in 2..=8192"),
+        ));
+    }
+    if height == 0 || height > 8192 {
+        return Err(("height", format!("{height} is not in 1..=8192")));
+    }
+    if fps == 0 || fps > 1000 {
+        return Err(("fps", format!("{fps} is not in 1..=1000")));
+    }
+    Ok(())
+}
+
 /// Checks one `[camera.SIDE]` table; the error is `camera.SIDE.KEY: ...`.
 fn camera_config(base: &Path, side: &str, c: RawCamera) -> Result<CameraConfig, String> {
     if c.source.trim().is_empty() {
         return Err(format!("camera.{side}.source: is empty"));
     }
-    if c.width == 0 || c.width % 2 != 0 || c.width > 8192 {
-        return Err(format!(
-            "camera.{side}.width: {} is not an even number of pixels in 2..=8192",
-            c.width
-        ));
-    }
-    if c.height == 0 || c.height > 8192 {
-        return Err(format!(
-            "camera.{side}.height: {} is not in 1..=8192",
-            c.height
-        ));
-    }
-    if c.fps == 0 || c.fps > 1000 {
-        return Err(format!("camera.{side}.fps: {} is not in 1..=1000", c.fps));
-    }
+    check_camera_format(c.width, c.height, c.fps)
+        .map_err(|(key, why)| format!("camera.{side}.{key}: {why}"))?;
     let source = if c.source.starts_with("/dev/") {
         SourceSpec::Device(PathBuf::from(&c.source))
     } else {

@@ -166,6 +166,17 @@ pub fn record(
     log: &mut dyn Write,
     stop: &AtomicBool,
 ) -> Result<RecordSummary, Error> {
+    // Checked before anything is written: the recording's config must load, and its
+    // dumps be read, at this size.
+    crate::config::check_camera_format(o.width, o.height, o.fps)
+        .map_err(|(key, why)| Error::Setup(format!("--{key} {why}")))?;
+    if let Some(s) = o.seconds {
+        if !(s.is_finite() && s > 0.0 && s <= 86_400.0) {
+            return Err(Error::Setup(format!(
+                "--seconds {s}: give 0 to 86400 seconds"
+            )));
+        }
+    }
     let from = o.config.as_deref().map(Config::load).transpose()?;
     std::fs::create_dir_all(&o.out).map_err(|error| Error::Output {
         path: o.out.clone(),
@@ -287,5 +298,84 @@ mod tests {
         let c2 = Config::load(&p).unwrap();
         assert_eq!(c2.markers.len(), 6);
         assert_eq!(c2.markers[3].color, c.markers[3].color);
+    }
+
+    #[test]
+    fn a_size_rate_or_duration_no_recording_can_have_is_refused_before_anything_is_written() {
+        let tmp = tempfile::Builder::new()
+            .prefix("mm-record-")
+            .tempdir()
+            .unwrap();
+        let out = tmp.path().join("rec");
+        let base = RecordOptions {
+            left: "/dev/nonexistent-left".into(),
+            right: "/dev/nonexistent-right".into(),
+            width: 640,
+            height: 480,
+            fps: 30,
+            out: out.clone(),
+            seconds: Some(1.0),
+            config: None,
+        };
+        let bad = [
+            (
+                "--seconds",
+                RecordOptions {
+                    seconds: Some(-1.0),
+                    ..base.clone()
+                },
+            ),
+            (
+                "--seconds",
+                RecordOptions {
+                    seconds: Some(f64::NAN),
+                    ..base.clone()
+                },
+            ),
+            (
+                "--seconds",
+                RecordOptions {
+                    seconds: Some(1e300),
+                    ..base.clone()
+                },
+            ),
+            (
+                "--width",
+                RecordOptions {
+                    width: u32::MAX - 1,
+                    height: u32::MAX,
+                    ..base.clone()
+                },
+            ),
+            (
+                "--width",
+                RecordOptions {
+                    width: 641,
+                    ..base.clone()
+                },
+            ),
+            (
+                "--height",
+                RecordOptions {
+                    height: 0,
+                    ..base.clone()
+                },
+            ),
+            (
+                "--fps",
+                RecordOptions {
+                    fps: 0,
+                    ..base.clone()
+                },
+            ),
+        ];
+        let stop = AtomicBool::new(true);
+        for (key, o) in bad {
+            let e = record(&o, &mut std::io::sink(), &stop)
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with(key), "{e}");
+            assert!(!out.exists(), "{e}: wrote {}", out.display());
+        }
     }
 }
