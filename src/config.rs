@@ -427,14 +427,10 @@ pub(crate) fn read_text(path: &Path, limit: u64, what: &str) -> std::io::Result<
     })
 }
 
-/// The frame formats a camera may have: an even width in 2..=8192 (YUYV pairs pixels),
-/// a height in 1..=8192 and 1..=1000 frames a second. `Err((key, why))` names the first
-/// value that is not (`width`, `height` or `fps`).
-pub fn check_camera_format(
-    width: u32,
-    height: u32,
-    fps: u32,
-) -> Result<(), (&'static str, String)> {
+/// The frame sizes a camera or a dump may have: an even width in 2..=8192 (YUYV pairs
+/// pixels) and a height in 1..=8192. `Err((key, why))` names the first value that is not
+/// (`width` or `height`).
+pub fn check_frame_size(width: u32, height: u32) -> Result<(), (&'static str, String)> {
     if width == 0 || width % 2 != 0 || width > 8192 {
         return Err((
             "width",
@@ -444,6 +440,18 @@ pub fn check_camera_format(
     if height == 0 || height > 8192 {
         return Err(("height", format!("{height} is not in 1..=8192")));
     }
+    Ok(())
+}
+
+/// The frame formats a camera may have: [`check_frame_size`] and 1..=1000 frames a
+/// second. `Err((key, why))` names the first value that is not (`width`, `height` or
+/// `fps`).
+pub fn check_camera_format(
+    width: u32,
+    height: u32,
+    fps: u32,
+) -> Result<(), (&'static str, String)> {
+    check_frame_size(width, height)?;
     if fps == 0 || fps > 1000 {
         return Err(("fps", format!("{fps} is not in 1..=1000")));
     }

@@ -362,6 +362,22 @@ fn teach_command_line_on_a_config_with_placeholder_markers_and_none() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("before frame 5"));
+    // A dump size no camera has is named as the option it came from.
+    for (w, h, key) in [
+        ("0", "0", "--width 0"),
+        ("641", "480", "--width 641"),
+        ("640", "0", "--height 0"),
+    ] {
+        let out = common::bin()
+            .args(["teach", "--source"])
+            .arg(dir.join("left.yuv"))
+            .args(["--width", w, "--height", h])
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        let log = String::from_utf8_lossy(&out.stderr);
+        assert!(log.contains(&format!("teach: {key} is not")), "{log}");
+    }
 }
 
 /// Prints the time `propose` takes on a 640x480 stereo frame.

@@ -108,6 +108,8 @@ pub fn teach(
                 .ok_or_else(|| Error::Setup("teach: give --config or --source".into()))?;
             // One dump: it stands for both views (the second is not looked at).
             let right = files.get(1).unwrap_or(left);
+            crate::config::check_frame_size(*width, *height)
+                .map_err(|(key, why)| Error::Setup(format!("teach: --{key} {why}")))?;
             let (l, r) = (dump(left, *width, *height)?, dump(right, *width, *height)?);
             let names = [l.name(), r.name()];
             let calibration = match calibration {
