@@ -345,11 +345,7 @@ pub fn try_main(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             plot,
             quiet,
         } => {
-            if let Some(s) = seconds {
-                if !(s.is_finite() && s > 0.0 && s <= 86_400.0) {
-                    return Err(format!("--seconds {s}: give 0 to 86400 seconds").into());
-                }
-            }
+            super::check_seconds(seconds)?;
             let opts = super::calibrate::CalibrateOptions {
                 config,
                 out,

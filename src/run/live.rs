@@ -170,13 +170,7 @@ pub fn record(
     // dumps be read, at this size.
     crate::config::check_camera_format(o.width, o.height, o.fps)
         .map_err(|(key, why)| Error::Setup(format!("--{key} {why}")))?;
-    if let Some(s) = o.seconds {
-        if !(s.is_finite() && s > 0.0 && s <= 86_400.0) {
-            return Err(Error::Setup(format!(
-                "--seconds {s}: give 0 to 86400 seconds"
-            )));
-        }
-    }
+    super::check_seconds(o.seconds)?;
     let from = o.config.as_deref().map(Config::load).transpose()?;
     std::fs::create_dir_all(&o.out).map_err(|error| Error::Output {
         path: o.out.clone(),
@@ -317,57 +311,22 @@ mod tests {
             seconds: Some(1.0),
             config: None,
         };
+        let with = |change: fn(&mut RecordOptions)| {
+            let mut o = base.clone();
+            change(&mut o);
+            o
+        };
         let bad = [
-            (
-                "--seconds",
-                RecordOptions {
-                    seconds: Some(-1.0),
-                    ..base.clone()
-                },
-            ),
-            (
-                "--seconds",
-                RecordOptions {
-                    seconds: Some(f64::NAN),
-                    ..base.clone()
-                },
-            ),
-            (
-                "--seconds",
-                RecordOptions {
-                    seconds: Some(1e300),
-                    ..base.clone()
-                },
-            ),
+            ("--seconds", with(|o| o.seconds = Some(-1.0))),
+            ("--seconds", with(|o| o.seconds = Some(f64::NAN))),
+            ("--seconds", with(|o| o.seconds = Some(1e300))),
             (
                 "--width",
-                RecordOptions {
-                    width: u32::MAX - 1,
-                    height: u32::MAX,
-                    ..base.clone()
-                },
+                with(|o| (o.width, o.height) = (u32::MAX - 1, u32::MAX)),
             ),
-            (
-                "--width",
-                RecordOptions {
-                    width: 641,
-                    ..base.clone()
-                },
-            ),
-            (
-                "--height",
-                RecordOptions {
-                    height: 0,
-                    ..base.clone()
-                },
-            ),
-            (
-                "--fps",
-                RecordOptions {
-                    fps: 0,
-                    ..base.clone()
-                },
-            ),
+            ("--width", with(|o| o.width = 641)),
+            ("--height", with(|o| o.height = 0)),
+            ("--fps", with(|o| o.fps = 0)),
         ];
         let stop = AtomicBool::new(true);
         for (key, o) in bad {

@@ -70,3 +70,13 @@ impl From<SourceError> for Error {
         Error::Source(e)
     }
 }
+
+/// A `--seconds` a run may last: over 0, up to a day.
+pub(crate) fn check_seconds(seconds: Option<f64>) -> Result<(), Error> {
+    match seconds {
+        Some(s) if !(s.is_finite() && s > 0.0 && s <= 86_400.0) => Err(Error::Setup(format!(
+            "--seconds {s}: give 0 to 86400 seconds"
+        ))),
+        _ => Ok(()),
+    }
+}
