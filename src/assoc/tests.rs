@@ -313,6 +313,16 @@ fn a_marker_hidden_at_the_start_is_found_when_it_shows() {
     assert!(v[3].world.unwrap().distance(tpose()[3]) < 0.05);
 }
 
+/// The right hand, seen by the right camera alone, remembered `by` metres farther along
+/// that camera's ray than it is (nearer when negative), at rest.
+fn misplace_right_hand_on_its_ray(rig: &mut Rig, by: f64) {
+    let (origin, dir) = ray(&rig.cal.right, rig.right.views()[5].position.unwrap());
+    let m = &mut rig.assoc.memory[5];
+    let t = (tpose()[5] - origin).length();
+    m.world = Some(origin + dir * (t + by));
+    m.vel = DVec3::ZERO;
+}
+
 #[test]
 fn a_view_shown_again_is_found_whatever_depth_its_one_view_gave() {
     let (mut rig, balls) = started_on_tpose();
@@ -325,11 +335,7 @@ fn a_view_shown_again_is_found_whatever_depth_its_one_view_gave() {
     }
     // Say that depth went wrong (a biased view before the loss, a far root of the
     // forearm's sphere): 0.4 m too far along the ray.
-    let (origin, dir) = ray(&rig.cal.right, rig.right.views()[5].position.unwrap());
-    let m = &mut rig.assoc.memory[5];
-    let t = (tpose()[5] - origin).length();
-    m.world = Some(origin + dir * (t + 0.4));
-    m.vel = DVec3::ZERO;
+    misplace_right_hand_on_its_ray(&mut rig, 0.4);
     // Shown again: found in the frame it shows, where both views put it.
     let v = rig.step(&balls);
     assert_eq!(v[5].status, Status::Tracked, "{:?}", v[5]);
@@ -378,11 +384,7 @@ fn a_view_shown_again_is_found_along_the_ray_its_one_view_left_unsure() {
     }
     // Say its depth on the right camera's ray went wrong (a view biased by a pole gave
     // it a velocity in depth just before): 0.35 m too near.
-    let (origin, dir) = ray(&rig.cal.right, rig.right.views()[5].position.unwrap());
-    let m = &mut rig.assoc.memory[5];
-    let t = (tpose()[5] - origin).length();
-    m.world = Some(origin + dir * (t - 0.35));
-    m.vel = DVec3::ZERO;
+    misplace_right_hand_on_its_ray(&mut rig, -0.35);
     // The hand shows to the left camera again, its elbow still hidden from it: found in
     // the frame it shows, where both views put it.
     let v = rig.step_views(&without(&balls, 4), &balls);
