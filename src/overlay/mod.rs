@@ -377,6 +377,8 @@ fn place_label(c: Point, chars: usize, placed: &[Rectangle]) -> Point {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::color::rgb_to_ycbcr;
+    use crate::track::params::MarkerParams;
 
     #[test]
     fn labels_of_markers_side_by_side_do_not_overlap() {
@@ -396,8 +398,6 @@ mod tests {
         let everywhere = [Rectangle::new(Point::new(0, 0), Size::new(640, 480))];
         assert_eq!(place_label(b, 6, &everywhere), b + (first - a));
     }
-    use crate::color::rgb_to_ycbcr;
-    use crate::track::params::MarkerParams;
 
     const RED: [u8; 3] = [210, 40, 60];
 
