@@ -27,7 +27,8 @@
 //!    markers whose views are swapped in one camera are swapped back when the crossed
 //!    pairing is the consistent one; two that met and parted with the depth order they
 //!    had before reversed (balls cannot pass through each other) are exchanged when the
-//!    crossed way fits their segments too. A view tracked alone is checked the same way;
+//!    crossed way fits their segments too, and so are two that were closing fast and
+//!    came out where they came from. A view tracked alone is checked the same way;
 //! 3. **recovers** lost views by geometry: along the epipolar line of the other view
 //!    when it is tracked, else at stereo pairs of regions near the body's prediction,
 //!    always within the segment lengths of tracked neighbours (a neighbour accepted with
@@ -389,6 +390,9 @@ pub struct Assoc {
     /// `met[i][j]`: the last frame (+1; 0 = never) same-colour markers `i` and `j` had
     /// views that touched in a camera (see `parted`).
     met: [[u64; MAX_MARKERS]; MAX_MARKERS],
+    /// `approach[i][j]`: how `i` and `j` moved as their views began to touch (see
+    /// `parted::Approach`).
+    approach: [[parted::Approach; MAX_MARKERS]; MAX_MARKERS],
     work: [Work; MAX_MARKERS],
     verdicts: [Verdict; MAX_MARKERS],
     frame: u64,
@@ -432,6 +436,7 @@ impl Assoc {
             memory: [Memory::default(); MAX_MARKERS],
             front: [[0; MAX_MARKERS]; MAX_MARKERS],
             met: [[0; MAX_MARKERS]; MAX_MARKERS],
+            approach: [[parted::Approach::default(); MAX_MARKERS]; MAX_MARKERS],
             work: [Work::default(); MAX_MARKERS],
             verdicts: [Verdict::SEARCHING; MAX_MARKERS],
             frame: 0,
@@ -535,6 +540,7 @@ impl Assoc {
         self.check_motion();
         self.check_body();
         self.check_depth_order(left, right, cal);
+        self.check_passing(left, right, cal);
         self.check_merged(left, right, cal);
         // Blame: a marker whose two views are not accepted together.
         for i in 0..n {
@@ -1217,32 +1223,46 @@ impl Assoc {
                 if a.x.distance(mid) - b.x.distance(mid) <= margin {
                     continue;
                 }
-                // Segments to accepted neighbours, or (none accepted) the reach of the
-                // nearest accepted marker along the arm.
-                let fits = |k: usize, at: &PointEstimate| {
-                    let (shells, _) = self.constraints(k);
-                    recover::constraint_cost(at, &shells, None, 1.0).is_some()
-                        && self
-                            .chain_reach(k)
-                            .is_none_or(|(x, reach)| x.distance(at.x) <= reach)
-                };
-                if !(fits(i, &b) && fits(j, &a)) {
+                if !(self.fits_arm(i, &b) && self.fits_arm(j, &a)) {
                     continue;
                 }
-                left.swap_markers(i, j);
-                right.swap_markers(i, j);
-                self.work.swap(i, j);
-                let (mi, mj) = (self.memory[i], self.memory[j]);
-                for (k, m) in [(i, mj), (j, mi)] {
-                    let own = &mut self.memory[k];
-                    own.world = m.world;
-                    own.vel = m.vel;
-                    own.at = m.at;
-                    own.seen_3d = m.seen_3d;
-                    own.at_3d = m.at_3d;
-                }
+                self.exchange_tracks(i, j, left, right);
             }
         }
+    }
+
+    /// Markers `i` and `j` hold each other's balls in both cameras: the filters, this
+    /// frame's checks and the two tracks' motion change hands.
+    fn exchange_tracks(
+        &mut self,
+        i: usize,
+        j: usize,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+    ) {
+        left.swap_markers(i, j);
+        right.swap_markers(i, j);
+        self.work.swap(i, j);
+        let (mi, mj) = (self.memory[i], self.memory[j]);
+        for (k, m) in [(i, mj), (j, mi)] {
+            let own = &mut self.memory[k];
+            own.world = m.world;
+            own.vel = m.vel;
+            own.at = m.at;
+            own.seen_3d = m.seen_3d;
+            own.at_3d = m.at_3d;
+        }
+    }
+
+    /// Whether point `at` fits marker `k`'s segments to accepted neighbours, or (none
+    /// accepted) the reach of the nearest accepted marker along the arm: a crossed
+    /// assignment is taken only where the body allows it.
+    pub(super) fn fits_arm(&self, k: usize, at: &PointEstimate) -> bool {
+        let (shells, _) = self.constraints(k);
+        recover::constraint_cost(at, &shells, None, 1.0).is_some()
+            && self
+                .chain_reach(k)
+                .is_none_or(|(x, reach)| x.distance(at.x) <= reach)
     }
 
     /// Where marker `i` is for depth order: this frame's point, else its last one.

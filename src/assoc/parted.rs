@@ -22,6 +22,8 @@
 //! 0.65/0.40/0.32 % after); `dance` 640 seed 3: 5 swaps before, 0 after. Cost: per
 //! same-colour arm pair that met, a few pairings of the regions already scanned.
 
+use glam::DVec3;
+
 use super::start::Pairing;
 use super::{Assoc, Side};
 use crate::body::PointEstimate;
@@ -33,6 +35,25 @@ use crate::track::{floor_px, CameraTracker, Q8};
 /// Two same-colour markers whose views touched in a camera this many frames ago or less
 /// may hold each other's balls (see the module docs).
 pub(super) const MET_FRAMES: u64 = 45;
+
+/// [`Assoc::check_passing`] looks this many frames after two markers began to touch.
+const PASS_FRAMES: u64 = 30;
+/// ...and extrapolates their approach this many frames at most.
+const PASS_AHEAD: f64 = 4.0;
+
+/// How two same-colour markers moved as their views began to touch: their last 3D points
+/// and velocities, relative (`i`'s minus `j`'s). While one ball hides the other, the
+/// filters' tracks follow the merged region, whose centre moves as neither ball does; the
+/// motion from before is what says on which side of each other they come out.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct Approach {
+    /// The frame (+1; 0 = none) it is from.
+    pub(super) at: u64,
+    /// `i`'s point minus `j`'s, metres.
+    pub(super) apart: DVec3,
+    /// `i`'s velocity minus `j`'s, metres per frame.
+    pub(super) closing: DVec3,
+}
 
 /// Most candidate pairings kept for one ball (its view paired with each free region of
 /// the other camera).
@@ -91,10 +112,98 @@ impl Assoc {
                     };
                     let touch = (vi.radius + vj.radius).to_bits() as i64;
                     if p.dist2(q) < touch * touch {
+                        // The first touch after a few frames apart: how they came (one
+                        // found again on the other's ball keeps the approach seen last).
+                        if self.met[i][j] + 2 < self.frame {
+                            if let Some(a) = self.approach_of(i, j) {
+                                self.approach[i][j] = a;
+                            }
+                        }
                         self.met[i][j] = self.frame + 1;
                         self.met[j][i] = self.frame + 1;
                     }
                 }
+            }
+        }
+    }
+
+    /// `i`'s and `j`'s motion now, from their last 3D points (triangulated this frame or
+    /// the one before), as an [`Approach`]; none without both, or when they are not
+    /// closing in on each other (two filters that parted and touch again bring no
+    /// approach).
+    fn approach_of(&self, i: usize, j: usize) -> Option<Approach> {
+        let (mi, mj) = (&self.memory[i], &self.memory[j]);
+        let fresh = |m: &super::Memory| m.at_3d + 1 >= self.frame && m.at == m.at_3d;
+        let (a, b) = (mi.seen_3d?, mj.seen_3d?);
+        let (apart, closing) = (a - b, mi.vel - mj.vel);
+        (fresh(mi) && fresh(mj) && closing.dot(apart) < 0.0).then_some(Approach {
+            at: self.frame + 1,
+            apart,
+            closing,
+        })
+    }
+
+    /// Two same-colour arm markers that met and parted, both accepted and their balls
+    /// apart in both images, on the sides of each other their approach ruled out. As
+    /// their views began to touch they were closing along the line between them fast
+    /// enough to be past each other by a ball's diameter within [`PASS_AHEAD`] frames at
+    /// constant velocity (the particle filter's own prediction, kept through the merge);
+    /// the points put them back where they came from by a ball radius. Where the crossed
+    /// assignment fits both markers' segments too, the filters followed the merged region
+    /// back out the way it came, and are exchanged. Only there does this decide: a
+    /// child's forearms crossed with the elbows near the middle, or two hands over the
+    /// head, fit both ways; nothing else tells them apart. A slow approach says nothing
+    /// (the two may stop short of each other). Two hands clapping come back the way they
+    /// came, but their crossed assignment breaks the forearms.
+    ///
+    /// Measured on the held-out sweep (the README's 12 items, seeds 0-2): at 640x480 the
+    /// child's hands crossing in front of the chest came out swapped for 19-20 frames in
+    /// 3 of 6 runs (22 swaps, 20 wrong runs over 2 frames); after, 5 swaps and 1 wrong
+    /// run. At 320x240 the child's swaps went 18 → 30: the exchange there is right, but
+    /// later crossings (hands over the head, elbows hidden) went the other way.
+    pub(super) fn check_passing(
+        &mut self,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+        cal: &StereoCalibration,
+    ) {
+        if self.body.is_none() {
+            return;
+        }
+        for i in 0..self.n {
+            for j in i + 1..self.n {
+                let ap = self.approach[i][j];
+                if self.group[i] != self.group[j]
+                    || self.role[i].is_none()
+                    || self.role[j].is_none()
+                    || ap.at == 0
+                    || !self.met_recently(i, j)
+                    || self.frame + 1 - ap.at > PASS_FRAMES
+                {
+                    continue;
+                }
+                let (wi, wj) = (self.work[i], self.work[j]);
+                if !(wi.accepted && wj.accepted && wi.live == [true; 2] && wj.live == [true; 2]) {
+                    continue;
+                }
+                let (Some(a), Some(b)) = (wi.est, wj.est) else {
+                    continue;
+                };
+                let Some(axis) = ap.apart.try_normalize() else {
+                    continue;
+                };
+                let closing = -ap.closing.dot(axis);
+                let dt = (self.frame + 1 - ap.at) as f64;
+                let r = self.ball_radius_m(i).max(self.ball_radius_m(j));
+                let predicted = ap.apart.length() - closing * dt.min(PASS_AHEAD);
+                let held = (a.x - b.x).dot(axis);
+                if predicted > -2.0 * r || held < r || !self.apart_in_images(i, j, a.x, b.x, cal) {
+                    continue;
+                }
+                if !(self.fits_arm(i, &b) && self.fits_arm(j, &a)) {
+                    continue;
+                }
+                self.exchange_tracks(i, j, left, right);
             }
         }
     }

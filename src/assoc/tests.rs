@@ -822,3 +822,52 @@ fn two_filters_on_halves_of_one_ball_share_it_and_a_crescent_coming_out_does_not
     // Two whole balls touching.
     assert!(!shares_one_ball(2.0 * r, [r, r], [r, r]));
 }
+
+/// [`with_hands_together`]'s rig with the two hands' filters on each other's balls and
+/// their tracks with them (both followed the merged region back out the way it came), and
+/// the two hands' approach as it was when their views began to touch, 5 frames ago: each
+/// hand where the other is now, closing at `closing` m/frame along the line between them.
+fn hands_parted_back(closing: f64) -> (Rig, [DVec3; 6]) {
+    let (mut rig, end) = with_hands_together();
+    for t in [&mut rig.left, &mut rig.right] {
+        t.swap_markers(2, 5);
+    }
+    let a = &mut rig.assoc;
+    for (m, other) in [(2, 5), (5, 2)] {
+        a.memory[m].world = Some(end[other]);
+        a.memory[m].seen_3d = Some(end[other]);
+        a.memory[m].vel = DVec3::ZERO;
+    }
+    let apart = end[5] - end[2];
+    a.approach[2][5] = parted::Approach {
+        at: a.frame + 1 - 5,
+        apart,
+        closing: -apart.normalize() * closing,
+    };
+    (rig, end)
+}
+
+#[test]
+fn two_hands_that_were_passing_each_other_come_out_on_the_far_sides() {
+    // Both ways fit the forearms (6.7 cm off is within their tolerance): only the
+    // approach tells. At 6 cm a frame they were past each other by 12 cm within 4 frames;
+    // the filters put them back where they came from.
+    let (mut rig, end) = hands_parted_back(0.06);
+    let v = rig.step(&person(&end));
+    both_hands_tracked_at(&v, &end);
+}
+
+#[test]
+fn two_hands_that_were_closing_slowly_keep_the_balls_they_hold() {
+    // At 1 cm a frame they would not have reached each other in 4 frames: the approach
+    // says nothing, and the held assignment (which fits the forearms) stays.
+    let (mut rig, end) = hands_parted_back(0.01);
+    let v = rig.step(&person(&end));
+    for (m, other) in [(2, 5), (5, 2)] {
+        assert_eq!(v[m].status, Status::Tracked, "{m}: {:?}", v[m]);
+        assert!(
+            v[m].world.unwrap().distance(end[other]) < 0.03,
+            "{m}: {v:?}"
+        );
+    }
+}
