@@ -153,8 +153,8 @@ impl Assoc {
     /// back out the way it came, and are exchanged. Only there does this decide: a
     /// child's forearms crossed with the elbows near the middle, or two hands over the
     /// head, fit both ways; nothing else tells them apart. A slow approach says nothing
-    /// (the two may stop short of each other). Two hands clapping come back the way they
-    /// came, but their crossed assignment breaks the forearms.
+    /// (the two may stop short of each other). Two hands that touch and go back where
+    /// they came from have a crossed assignment that breaks the forearms.
     ///
     /// Measured on the held-out sweep (the README's 12 items, seeds 0-2): at 640x480 the
     /// child's hands crossing in front of the chest came out swapped for 19-20 frames in
