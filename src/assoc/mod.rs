@@ -1198,20 +1198,10 @@ impl Assoc {
         let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
         for i in 0..self.n {
             for j in 0..self.n {
-                if i == j
-                    || self.group[i] != self.group[j]
-                    || self.role[i].is_none()
-                    || self.role[j].is_none()
-                    || !self.met_recently(i, j)
-                    || !self.in_front(i, j)
-                {
+                if i == j || !self.in_front(i, j) {
                     continue;
                 }
-                let (wi, wj) = (self.work[i], self.work[j]);
-                if !(wi.accepted && wj.accepted && wi.live == [true; 2] && wj.live == [true; 2]) {
-                    continue;
-                }
-                let (Some(a), Some(b)) = (wi.est, wj.est) else {
+                let Some((a, b)) = self.met_and_accepted(i, j) else {
                     continue;
                 };
                 // Only as they part: farther apart, either may have gone round the other.

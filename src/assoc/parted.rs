@@ -98,6 +98,26 @@ impl Assoc {
         at > 0 && self.frame + 1 - at <= MET_FRAMES
     }
 
+    /// The points of same-colour arm markers `i` and `j` that met within [`MET_FRAMES`],
+    /// both accepted this frame with both views: what the rules for two that met and
+    /// parted (the depth order, the passing) weigh.
+    pub(super) fn met_and_accepted(
+        &self,
+        i: usize,
+        j: usize,
+    ) -> Option<(PointEstimate, PointEstimate)> {
+        let (wi, wj) = (&self.work[i], &self.work[j]);
+        let arm_pair = self.group[i] == self.group[j]
+            && self.role[i].is_some()
+            && self.role[j].is_some()
+            && self.met_recently(i, j);
+        let seen = |w: &super::Work| w.accepted && w.live == [true; 2];
+        if !(arm_pair && seen(wi) && seen(wj)) {
+            return None;
+        }
+        Some((wi.est?, wj.est?))
+    }
+
     /// Notes the same-colour markers whose views touch in a camera this frame.
     pub(super) fn note_meetings(&mut self, left: &CameraTracker, right: &CameraTracker) {
         for t in [left, right] {
@@ -173,20 +193,10 @@ impl Assoc {
         for i in 0..self.n {
             for j in i + 1..self.n {
                 let ap = self.approach[i][j];
-                if self.group[i] != self.group[j]
-                    || self.role[i].is_none()
-                    || self.role[j].is_none()
-                    || ap.at == 0
-                    || !self.met_recently(i, j)
-                    || self.frame + 1 - ap.at > PASS_FRAMES
-                {
+                if ap.at == 0 || self.frame + 1 - ap.at > PASS_FRAMES {
                     continue;
                 }
-                let (wi, wj) = (self.work[i], self.work[j]);
-                if !(wi.accepted && wj.accepted && wi.live == [true; 2] && wj.live == [true; 2]) {
-                    continue;
-                }
-                let (Some(a), Some(b)) = (wi.est, wj.est) else {
+                let Some((a, b)) = self.met_and_accepted(i, j) else {
                     continue;
                 };
                 let Some(axis) = ap.apart.try_normalize() else {
