@@ -118,12 +118,20 @@ impl Assoc {
         Some((wi.est?, wj.est?))
     }
 
-    /// Notes the same-colour markers whose views touch in a camera this frame.
+    /// Notes the same-colour markers whose views touch in a camera this frame, or one of
+    /// which was lost there where the other's view is.
     pub(super) fn note_meetings(&mut self, left: &CameraTracker, right: &CameraTracker) {
         for t in [left, right] {
             for i in 0..self.n {
                 for j in i + 1..self.n {
-                    if self.group[i] != self.group[j] || !(t.is_tracked(i) && t.is_tracked(j)) {
+                    if self.group[i] != self.group[j] {
+                        continue;
+                    }
+                    if t.is_tracked(i) != t.is_tracked(j) {
+                        self.note_hidden_behind(t, i, j);
+                        continue;
+                    }
+                    if !t.is_tracked(i) {
                         continue;
                     }
                     let (vi, vj) = (&t.views()[i], &t.views()[j]);
@@ -144,6 +152,25 @@ impl Assoc {
                     }
                 }
             }
+        }
+    }
+
+    /// Same-colour markers `i` and `j`, one tracked in camera `t` and one lost there:
+    /// when the lost one was last seen within a ball's diameter of the other's view (it
+    /// went behind it, and the same-colour restriction gave the ball to the front one),
+    /// they are meeting, for as long as the front ball stays over that place. So the
+    /// meeting is still recent when the hidden one shows again beside it, and either filter
+    /// may then hold either ball. No approach is kept: the lost one's motion stopped with
+    /// its view.
+    fn note_hidden_behind(&mut self, t: &CameraTracker, i: usize, j: usize) {
+        let (front, hidden) = if t.is_tracked(i) { (i, j) } else { (j, i) };
+        let (Some(p), Some(q)) = (t.views()[front].position, t.last_known(hidden)) else {
+            return;
+        };
+        let touch = (t.views()[front].radius * 2).to_bits() as i64;
+        if p.dist2(q) < touch * touch {
+            self.met[i][j] = self.frame + 1;
+            self.met[j][i] = self.frame + 1;
         }
     }
 

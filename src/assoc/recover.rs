@@ -49,7 +49,11 @@ const SINGLE_AGE_FRAMES: u64 = 3;
 /// the front one whose filter had followed it, cost 1.06 straight and 0.39 exchanged
 /// (0.59 and 0.05 by the segments); on crossing 320x240 seed 6 the front hand's track had
 /// been dragged toward the emerging ball, and the predictions alone favoured a wrong
-/// exchange by 2.0 (the segments were against it by 1.2).
+/// exchange by 2.0 (the segments were against it by 1.2). It is taken too when the
+/// segments alone favour it by this much and it costs less at all: on `crossing` 320x240
+/// seed 1 (+2) the rear hand, lost behind the front one, shows again where the front
+/// hand's filter followed it; the exchange gained 0.47, 0.75 by the segments, the front
+/// hand's track, dragged with its filter, making up the difference.
 const EXCHANGE_GAIN: f64 = 0.5;
 
 /// Samples of a ray for its window in the other view ([`Assoc::ray_window`]).
@@ -331,8 +335,9 @@ impl Assoc {
                 };
                 // Over a free pair that fits `i` too, the exchange is taken only when the
                 // two met lately (the sibling's filter may hold either ball), it explains
-                // both clearly better, and their segments alone agree (a track dragged
-                // toward the other ball is no evidence).
+                // both clearly better and their segments alone agree (a track dragged
+                // toward the other ball is no evidence), or it explains them better and
+                // the segments alone clearly do.
                 let may_exchange = lost_both
                     && scanned[0]
                     && scanned[1]
@@ -342,9 +347,11 @@ impl Assoc {
                     .flatten()
                     .filter(|x| {
                         found.is_none()
-                            || (self.met_recently(i, x.sibling)
-                                && x.gain > EXCHANGE_GAIN
-                                && self.segments_gain(i, x) > 0.0)
+                            || (self.met_recently(i, x.sibling) && {
+                                let segments = self.segments_gain(i, x);
+                                (x.gain > EXCHANGE_GAIN && segments > 0.0)
+                                    || (x.gain > 0.0 && segments > EXCHANGE_GAIN)
+                            })
                     });
                 if let Some(x) = exchange {
                     // The sibling first: its respawn frees the ball `i` takes.
@@ -699,11 +706,23 @@ impl Assoc {
         })
     }
 
-    /// A region claimed by `j` that lost marker `i` may take: `i` was in front of `j`
-    /// when they met, so the ball both filters met on is `i`'s (`j`'s filter stayed on it
-    /// as `j` went behind, and the same-colour restriction lost `i`'s).
-    fn may_take(&self, i: usize, j: Option<usize>) -> bool {
-        j.is_none_or(|j| self.in_front(i, j))
+    /// A region claimed by `j` that lost marker `i` may take:
+    /// - `i` was in front of `j` when they met, so the ball both filters met on is `i`'s
+    ///   (`j`'s filter stayed on it as `j` went behind, and the same-colour restriction
+    ///   lost `i`'s);
+    /// - or this frame's checks did not accept `j` (its views disagree in 3D, or break
+    ///   its body): its filter is no evidence that the ball is `j`'s. As two hands part
+    ///   after one hid the other, the front hand's filter may follow the emerging ball;
+    ///   held by it, that ball kept the rear hand from its own, and it took the front
+    ///   one's (`crossing` 320x240, frame 98 of the seeds with a swap).
+    ///
+    /// Never from a marker placed this frame: two recoveries would take one ball from each
+    /// other in turn.
+    pub(super) fn may_take(&self, i: usize, j: Option<usize>) -> bool {
+        j.is_none_or(|j| {
+            let w = &self.work[j];
+            !w.respawned && (self.in_front(i, j) || !w.accepted)
+        })
     }
 
     /// How well a pairing fits marker `i`: `None` if its size, a segment to an accepted

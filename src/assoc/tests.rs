@@ -871,3 +871,51 @@ fn two_hands_that_were_closing_slowly_keep_the_balls_they_hold() {
         );
     }
 }
+
+#[test]
+fn a_ball_held_by_a_sibling_not_accepted_may_be_taken_but_not_one_placed_this_frame() {
+    let (mut rig, _) = started_on_tpose();
+    let a = &mut rig.assoc;
+    // The right hand (5), lost, and the left one (2), on a ball: no depth order between
+    // them, so only the left hand's standing decides.
+    assert!(!a.in_front(5, 2));
+    a.work[2].accepted = true;
+    assert!(!a.may_take(5, Some(2)));
+    // Its views disagree in 3D this frame: its hold says nothing.
+    a.work[2].accepted = false;
+    assert!(a.may_take(5, Some(2)));
+    // Placed by a recovery this frame: not taken away again.
+    a.work[2].respawned = true;
+    assert!(!a.may_take(5, Some(2)));
+    // A free ball may always be taken.
+    assert!(a.may_take(5, None));
+}
+
+/// The started rig's left tracker with the right hand (5) lost on the left hand's ball
+/// (`on_sibling`) or where its own ball is.
+fn right_hand_lost_in_the_left_view(on_sibling: bool) -> Rig {
+    let (mut rig, balls) = started_on_tpose();
+    let lb = render(&rig.cal.left, &balls);
+    let lf = YuyvFrame::new_checked(&lb[..], W, H).unwrap();
+    let g = rig.left.group_of(2).unwrap();
+    rig.left.scan(&lf, 1 << g, None);
+    if on_sibling {
+        let p = rig.left.views()[2].position.unwrap();
+        let b = *rig.left.blobs(g).iter().find(|b| b.contains(p, 2)).unwrap();
+        rig.left.respawn(5, &b, &lf, true);
+    }
+    rig.left.drop_marker(5);
+    rig.assoc.note_meetings(&rig.left, &rig.right);
+    rig
+}
+
+#[test]
+fn a_hand_lost_where_its_siblings_ball_is_has_met_it() {
+    // It went behind it: either filter may hold either ball when it shows again.
+    let rig = right_hand_lost_in_the_left_view(true);
+    assert!(rig.assoc.met_recently(2, 5));
+    assert!(rig.assoc.met_recently(5, 2));
+    // Lost on its own ball, far from the other hand's: no meeting.
+    let rig = right_hand_lost_in_the_left_view(false);
+    assert!(!rig.assoc.met_recently(2, 5));
+}
