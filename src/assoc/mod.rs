@@ -37,7 +37,10 @@
 //!    markers are assigned jointly: a lost one may take the ball a sibling is on when a
 //!    free ball fits the sibling (two hands that parted, the front one's filter having
 //!    followed the other's ball), even when a free ball fits the lost one too, if the two
-//!    met lately and the exchange explains both clearly better. Two same-colour markers
+//!    met lately (a marker lost where a sibling's view is has met it) and the exchange
+//!    explains both clearly better, or better and their segments clearly. A ball held by
+//!    a sibling this frame's checks did not accept is free to take (one a recovery placed
+//!    this frame is not taken again). Two same-colour markers
 //!    whose views touched lately are given their two balls both ways, scored by their
 //!    segments alone, and exchange them when only the crossed way fits (`parted`: the
 //!    filters' own tracks carry no identity after the meeting). A marker one camera cannot
