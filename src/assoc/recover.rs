@@ -101,6 +101,29 @@ impl ViewPlan {
     }
 }
 
+/// The ball-shaped regions of group `g` tracked marker `k`'s view is on: the one that
+/// holds its centre, else every one its disk touches (a filter left between two balls as
+/// they part is on neither, and may have come from either); `None` without a view or
+/// such a region.
+pub(super) fn balls_under(t: &CameraTracker, k: usize, g: usize) -> Option<HVec<Blob, 4>> {
+    let view = t.views().get(k)?;
+    let p = view.position?;
+    let balls = || t.blobs(g).iter().filter(|b| b.is_marker_like());
+    let mut out = HVec::new();
+    if let Some(b) = balls().find(|b| b.contains(p, 2)) {
+        let _ = out.push(*b);
+    } else {
+        let r = view.radius.to_num::<f64>();
+        for b in balls() {
+            let d = (b.centre().u() - p.u()).hypot(b.centre().v() - p.v());
+            if d <= r + super::start::blob_radius_px(b) {
+                let _ = out.push(*b);
+            }
+        }
+    }
+    (!out.is_empty()).then_some(out)
+}
+
 /// The overlap of two windows, `None` if they do not meet.
 fn intersect(a: Window, b: Window) -> Option<Window> {
     match (a, b) {
@@ -441,9 +464,9 @@ impl Assoc {
     }
 
     /// Marker `i` is lost in both views and the pair a same-colour sibling `j` is tracked
-    /// on fits it, and a free pair fits `j` (the caller takes it over a free pair that fits
-    /// `i` only on the conditions of [`EXCHANGE_GAIN`]): the two hands
-    /// met, one hid the other, and as they parted `j`'s filter followed `i`'s ball (the
+    /// on (the regions under its views, [`balls_under`]) fits it, and a free pair fits
+    /// `j` (the caller takes it over a free pair that fits `i` only on the conditions of
+    /// [`EXCHANGE_GAIN`]): the two hands met, one hid the other, and as they parted `j`'s filter followed `i`'s ball (the
     /// filters see colour only). Both markers explained, each within its own segments,
     /// reach and motion, beats `j` where it is and `i` unexplained: the exchange is taken
     /// when `i`'s cost there plus `j`'s at the free pair is below `j`'s where it is plus
@@ -469,82 +492,96 @@ impl Assoc {
         if unexplained == 0.0 {
             return None;
         }
-        let on = |t: &CameraTracker, p: Point| {
-            t.blobs(g)
-                .iter()
-                .find(|b| b.is_marker_like() && b.contains(p, 2))
-                .copied()
-        };
         let mut best: Option<(f64, Exchange)> = None;
         for j in 0..self.n {
             let wj = self.work[j];
             if j == i || self.group[j] != self.group[i] || !(wj.live[0] && wj.live[1]) {
                 continue;
             }
-            let (Some(pl), Some(pr)) = (left.views()[j].position, right.views()[j].position) else {
+            let (Some(ol), Some(or)) = (balls_under(left, j, g), balls_under(right, j, g)) else {
                 continue;
             };
-            let (Some(bl), Some(br)) = (on(left, pl), on(right, pr)) else {
-                continue;
-            };
-            let Some(here) = self.pair(cal, &bl, &br) else {
-                continue;
-            };
-            let Some(ci) = self.fit(i, &here) else {
-                continue;
-            };
-            let stay = self.fit(j, &here).unwrap_or(100.0) + unexplained;
-            for al in left.blobs(g) {
-                if !al.is_marker_like()
-                    || *al == bl
-                    || self.claimant(j, Side::Left, left, al).is_some()
-                {
-                    continue;
-                }
-                for ar in right.blobs(g) {
-                    if !ar.is_marker_like()
-                        || *ar == br
-                        || self.claimant(j, Side::Right, right, ar).is_some()
-                    {
-                        continue;
-                    }
-                    let Some(there) = self.pair(cal, al, ar) else {
-                        continue;
-                    };
-                    let Some(cj) = self.fit(j, &there) else {
-                        continue;
-                    };
-                    // `j`'s own motion must allow the move (a filter that stayed on its
-                    // ball has a fresh prediction that rules the other ball out), unless
-                    // the two met within `MET_FRAMES`: then `j`'s track, and so its
-                    // prediction, followed whichever ball its filter took as they parted,
-                    // and is no evidence of its identity (see `parted`).
-                    let moves = self.met_recently(i, j)
-                        || self.prediction(j).is_none_or(|n| {
-                            constraint_cost(&there.point, &[], Some(n), 1.0).is_some()
-                        });
-                    // Against the straight assignment where `i` fits the free pair too.
-                    let straight = self
-                        .fit(i, &there)
-                        .map_or(stay, |c| stay.min(self.fit(j, &here).unwrap_or(100.0) + c));
-                    let total = ci + cj;
-                    if moves && total < straight && best.as_ref().is_none_or(|(c, _)| total < *c) {
-                        best = Some((
-                            total,
-                            Exchange {
-                                blobs: [bl, br],
-                                pairing: here,
-                                sibling: j,
-                                sibling_blobs: [*al, *ar],
-                                sibling_pairing: there,
-                                gain: straight - total,
-                            },
-                        ));
+            for bl in &ol {
+                for br in &or {
+                    let x = self.exchange_on(i, j, [*bl, *br], unexplained, left, right, cal);
+                    if let Some((total, x)) = x {
+                        if best.as_ref().is_none_or(|(c, _)| total < *c) {
+                            best = Some((total, x));
+                        }
                     }
                 }
             }
         }
         best.map(|(_, x)| x)
+    }
+
+    /// [`Assoc::exchange`] with sibling `j` on the regions `[bl, br]`: `i` there, `j` at
+    /// the cheapest free pair; its total cost and the exchange, if it beats the straight
+    /// assignment.
+    #[allow(clippy::too_many_arguments)]
+    fn exchange_on(
+        &self,
+        i: usize,
+        j: usize,
+        [bl, br]: [Blob; 2],
+        unexplained: f64,
+        left: &CameraTracker,
+        right: &CameraTracker,
+        cal: &StereoCalibration,
+    ) -> Option<(f64, Exchange)> {
+        let g = left.group_of(i)?;
+        let here = self.pair(cal, &bl, &br)?;
+        let ci = self.fit(i, &here)?;
+        let stay = self.fit(j, &here).unwrap_or(100.0) + unexplained;
+        let mut best: Option<(f64, Exchange)> = None;
+        for al in left.blobs(g) {
+            if !al.is_marker_like() || *al == bl || self.claimant(j, Side::Left, left, al).is_some()
+            {
+                continue;
+            }
+            for ar in right.blobs(g) {
+                if !ar.is_marker_like()
+                    || *ar == br
+                    || self.claimant(j, Side::Right, right, ar).is_some()
+                {
+                    continue;
+                }
+                let Some(there) = self.pair(cal, al, ar) else {
+                    continue;
+                };
+                let Some(cj) = self.fit(j, &there) else {
+                    continue;
+                };
+                // `j`'s own motion must allow the move (a filter that stayed on its
+                // ball has a fresh prediction that rules the other ball out), unless
+                // the two met within `MET_FRAMES`: then `j`'s track, and so its
+                // prediction, followed whichever ball its filter took as they parted,
+                // and is no evidence of its identity (see `parted`).
+                let moves = self.met_recently(i, j)
+                    || self
+                        .prediction(j)
+                        .is_none_or(|n| constraint_cost(&there.point, &[], Some(n), 1.0).is_some());
+                // Against the straight assignment where `i` fits the free pair too.
+                let straight = self
+                    .fit(i, &there)
+                    .map_or(stay, |c| stay.min(self.fit(j, &here).unwrap_or(100.0) + c));
+                let total = ci + cj;
+                if moves && total < straight && best.as_ref().is_none_or(|(c, _)| total < *c) {
+                    best = Some((
+                        total,
+                        Exchange {
+                            blobs: [bl, br],
+                            pairing: here,
+                            sibling: j,
+                            sibling_blobs: [*al, *ar],
+                            sibling_pairing: there,
+                            gain: straight - total,
+                        },
+                    ));
+                }
+            }
+        }
+        best
     }
 
     /// How much better the segments alone ([`Assoc::segments_fit`]) explain exchange

@@ -919,3 +919,45 @@ fn a_hand_lost_where_its_siblings_ball_is_has_met_it() {
     let rig = right_hand_lost_in_the_left_view(false);
     assert!(!rig.assoc.met_recently(2, 5));
 }
+
+/// The point `dx` pixels right of the left camera's image centre, `z` metres in front.
+fn beside_axis(cam: &Camera, dx: f64, z: f64) -> DVec3 {
+    let (origin, dir) = ray(cam, Point::from_f64(W as f64 / 2.0 + dx, H as f64 / 2.0));
+    let (z0, z1) = (cam.to_camera(origin).z, cam.to_camera(origin + dir).z);
+    origin + dir * (z - z0) / (z1 - z0)
+}
+
+/// The started rig's right hand (5) respawned in the left camera on a ball drawn on the
+/// image's centre, then a frame with two balls of its colour `dx` pixels either side
+/// scanned: the regions under its view.
+fn balls_under_a_view_between(dx: f64) -> usize {
+    let (mut rig, _) = started_on_tpose();
+    let cam = rig.cal.left;
+    let g = rig.left.group_of(5).unwrap();
+    let z = cam.fx * BALL / 6.0;
+    let one = render(&cam, &[(beside_axis(&cam, 0.0, z), BLUE)]);
+    let one = YuyvFrame::new_checked(&one[..], W, H).unwrap();
+    rig.left.scan(&one, 1 << g, None);
+    let b = rig.left.blobs(g)[0];
+    rig.left.respawn(5, &b, &one, true);
+    let two = render(
+        &cam,
+        &[
+            (beside_axis(&cam, -dx, z), BLUE),
+            (beside_axis(&cam, dx, z), BLUE),
+        ],
+    );
+    let two = YuyvFrame::new_checked(&two[..], W, H).unwrap();
+    rig.left.scan(&two, 1 << g, None);
+    recover::balls_under(&rig.left, 5, g).map_or(0, |b| b.len())
+}
+
+#[test]
+fn a_view_left_between_two_balls_is_on_both_and_on_one_it_holds_on_that_one() {
+    // Its disk (6 px) touches both balls 10 px either side, holding neither.
+    assert_eq!(balls_under_a_view_between(10.0), 2);
+    // On one that holds it (one drawn on it too): that one alone.
+    assert_eq!(balls_under_a_view_between(0.0), 1);
+    // Clear of both.
+    assert_eq!(balls_under_a_view_between(20.0), 0);
+}
