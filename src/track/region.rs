@@ -44,18 +44,26 @@ pub struct Blob {
 /// for a shape test and always count as marker-like.
 const SHAPE_TEST_MIN_BOX: i32 = 64;
 
+/// Below this box (px², 10x10) a region's fill is not tested against its upper bound:
+/// the scan grid's area step (4 px² at step 2) is over 4 % of the box, and a 4 px ball
+/// (a hand at 320x240) measured 60 px² in its 8x8 box, a fill of 0.94, in `crossing`
+/// 320x240 seed 2. Its aspect ratio and lower bound still apply.
+const FILL_TEST_MIN_BOX: i32 = 100;
+
 impl Blob {
     /// Whether the region could be a marker: a sphere images as a disk, which fills π/4 ≈
     /// 0.79 of its bounding box (0.71..0.84 measured on rendered markers at step 2). A
     /// region with an aspect ratio over 2, or filling less than 0.45 or more than 0.92 of its
-    /// box (a wall patch or a sheet of paper fills ~1.0), is not one.
+    /// box (a wall patch or a sheet of paper fills ~1.0; see [`FILL_TEST_MIN_BOX`]), is not
+    /// one.
     pub fn is_marker_like(&self) -> bool {
         let (w, h) = (self.max_x - self.min_x + 1, self.max_y - self.min_y + 1);
         if w * h < SHAPE_TEST_MIN_BOX {
             return true;
         }
         let fill = self.area as f64 / (w * h) as f64;
-        w <= 2 * h && h <= 2 * w && (0.45..=0.92).contains(&fill)
+        let most = if w * h < FILL_TEST_MIN_BOX { 1.0 } else { 0.92 };
+        w <= 2 * h && h <= 2 * w && (0.45..=most).contains(&fill)
     }
 
     /// The centroid as a point.
@@ -510,6 +518,11 @@ mod tests {
         assert!(!blob(200, 40, 10).is_marker_like()); // a strip
         assert!(!blob(100, 20, 20).is_marker_like()); // a ring's worth
         assert!(blob(8, 4, 2).is_marker_like()); // too small to judge
+                                                 // A 4 px disk on the step-2 grid may fill its 8x8 box to 0.94: too coarse to
+                                                 // tell it from a patch. From 10x10 up a full box is a patch.
+        assert!(blob(60, 8, 8).is_marker_like());
+        assert!(!blob(100, 10, 10).is_marker_like());
+        assert!(!blob(24, 8, 8).is_marker_like()); // a ring's worth still is not
     }
 
     #[test]
