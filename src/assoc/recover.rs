@@ -532,7 +532,11 @@ impl Assoc {
         let g = left.group_of(i)?;
         let here = self.pair(cal, &bl, &br)?;
         let ci = self.fit(i, &here)?;
-        let stay = self.fit(j, &here).unwrap_or(100.0) + unexplained;
+        // After a meeting `j`'s track, and so its prediction, followed whichever ball its
+        // filter took (see `parted`): its segments decide where it is.
+        let met = self.met_recently(i, j);
+        let fit_j = |p: &Pairing| self.fit_as(j, p, !met);
+        let stay = fit_j(&here).unwrap_or(100.0) + unexplained;
         let mut best: Option<(f64, Exchange)> = None;
         for al in left.blobs(g) {
             if !al.is_marker_like() || *al == bl || self.claimant(j, Side::Left, left, al).is_some()
@@ -549,7 +553,7 @@ impl Assoc {
                 let Some(there) = self.pair(cal, al, ar) else {
                     continue;
                 };
-                let Some(cj) = self.fit(j, &there) else {
+                let Some(cj) = fit_j(&there) else {
                     continue;
                 };
                 // `j`'s own motion must allow the move (a filter that stayed on its
@@ -557,14 +561,14 @@ impl Assoc {
                 // the two met within `MET_FRAMES`: then `j`'s track, and so its
                 // prediction, followed whichever ball its filter took as they parted,
                 // and is no evidence of its identity (see `parted`).
-                let moves = self.met_recently(i, j)
+                let moves = met
                     || self
                         .prediction(j)
                         .is_none_or(|n| constraint_cost(&there.point, &[], Some(n), 1.0).is_some());
                 // Against the straight assignment where `i` fits the free pair too.
                 let straight = self
                     .fit(i, &there)
-                    .map_or(stay, |c| stay.min(self.fit(j, &here).unwrap_or(100.0) + c));
+                    .map_or(stay, |c| stay.min(fit_j(&here).unwrap_or(100.0) + c));
                 let total = ci + cj;
                 if moves && total < straight && best.as_ref().is_none_or(|(c, _)| total < *c) {
                     best = Some((
@@ -765,6 +769,13 @@ impl Assoc {
     /// How well a pairing fits marker `i`: `None` if its size, a segment to an accepted
     /// neighbour or its prediction rules it out, else the total cost.
     pub(super) fn fit(&self, i: usize, p: &Pairing) -> Option<f64> {
+        self.fit_as(i, p, true)
+    }
+
+    /// [`Assoc::fit`], with the prediction left out (`predicted` false) where a segment to a
+    /// neighbour is there to decide: after two same-colour markers met, each one's track
+    /// followed whichever ball its filter took.
+    fn fit_as(&self, i: usize, p: &Pairing, predicted: bool) -> Option<f64> {
         let mut cost = p.cost;
         let own = self.memory[i].radius_m;
         if own > 0.0 {
@@ -797,7 +808,7 @@ impl Assoc {
             cost += constraint_cost(&p.point, core::slice::from_ref(s), None, f64::INFINITY)
                 .map_or(UNCHECKED_COST_MAX, |c| c.min(UNCHECKED_COST_MAX));
         }
-        if let Some(n) = near {
+        if let Some(n) = near.filter(|_| predicted || shells.is_empty()) {
             // With a segment to a neighbour the prediction only ranks the candidates (a
             // biased track before the loss may have given it a wrong velocity); alone it
             // rules out the unreachable.

@@ -961,3 +961,23 @@ fn a_view_left_between_two_balls_is_on_both_and_on_one_it_holds_on_that_one() {
     // Clear of both.
     assert_eq!(balls_under_a_view_between(20.0), 0);
 }
+
+#[test]
+fn after_a_meeting_a_siblings_dragged_track_does_not_keep_it_on_the_other_ball() {
+    let (mut rig, end) = with_hands_together();
+    // As the hands parted, the left hand's filter followed the right hand's ball, and its
+    // track with it: its prediction is on that ball and rules its own out. The right hand
+    // is lost, its track old. The forearms say which ball is whose.
+    for t in [&mut rig.left, &mut rig.right] {
+        t.swap_markers(2, 5);
+        t.drop_marker(5);
+    }
+    let a = &mut rig.assoc;
+    let vel = (end[5] - end[2]) / 4.0;
+    let m = &mut a.memory[2];
+    (m.world, m.seen_3d, m.vel) = (Some(end[5] - vel), Some(end[5] - vel), vel);
+    (m.at, m.at_3d) = (a.frame, a.frame);
+    a.memory[5].at = a.frame - PREDICT_FRAMES - 1;
+    let v = rig.step(&person(&end));
+    both_hands_tracked_at(&v, &end);
+}
