@@ -54,8 +54,8 @@ impl Blob {
     /// Whether the region could be a marker: a sphere images as a disk, which fills π/4 ≈
     /// 0.79 of its bounding box (0.71..0.84 measured on rendered markers at step 2). A
     /// region with an aspect ratio over 2, or filling less than 0.45 or more than 0.92 of its
-    /// box (a wall patch or a sheet of paper fills ~1.0; see [`FILL_TEST_MIN_BOX`]), is not
-    /// one.
+    /// box (a wall patch or a sheet of paper fills ~1.0; below a 10x10 box the upper bound is
+    /// waived), is not one.
     pub fn is_marker_like(&self) -> bool {
         let (w, h) = (self.max_x - self.min_x + 1, self.max_y - self.min_y + 1);
         if w * h < SHAPE_TEST_MIN_BOX {
