@@ -4,7 +4,7 @@
 use glam::{DVec2, DVec3};
 
 use super::start::Pairing;
-use super::{camera, in_depth_range, ray, Assoc, Side, DEPTH_RANGE};
+use super::{camera, in_depth_range, ray, Assoc, Side, DEPTH_RANGE, OVERSIZE, OVERSIZE_SLACK_PX};
 use crate::body::{Near, PointEstimate, Shell, SEGMENTS, STEREO_SIGMAS};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
@@ -766,6 +766,30 @@ impl Assoc {
         })
     }
 
+    /// Whether region `b` in `side`, paired at `p`, may be taken by lost marker `i` as far
+    /// as its size goes: a region held by a sibling that was not accepted ([`Assoc::may_take`])
+    /// only when it is one ball's image at `p`'s depth ([`OVERSIZE`]), not the region of
+    /// two balls one behind the other (there the pair's point is wherever the merged
+    /// centre puts it: in `crossing` 320x240 seed 4, +4, 77 cm off in depth).
+    fn one_ball_if_held(
+        &self,
+        i: usize,
+        side: Side,
+        t: &CameraTracker,
+        b: &Blob,
+        p: &Pairing,
+        cal: &StereoCalibration,
+    ) -> bool {
+        let Some(j) = self.claimant(i, side, t, b) else {
+            return true;
+        };
+        if self.in_front(i, j) {
+            return true;
+        }
+        self.image_radius_px(i, camera(cal, side), p.world)
+            .is_some_and(|r| super::start::blob_radius_px(b) <= OVERSIZE * r + OVERSIZE_SLACK_PX)
+    }
+
     /// How well a pairing fits marker `i`: `None` if its size, a segment to an accepted
     /// neighbour or its prediction rules it out, else the total cost.
     pub(super) fn fit(&self, i: usize, p: &Pairing) -> Option<f64> {
@@ -979,6 +1003,11 @@ impl Assoc {
                 let Some(p) = self.pair(cal, lb, rb) else {
                     continue;
                 };
+                if !self.one_ball_if_held(i, Side::Left, left, lb, &p, cal)
+                    || !self.one_ball_if_held(i, Side::Right, right, rb, &p, cal)
+                {
+                    continue;
+                }
                 let Some(cost) = self.fit(i, &p) else {
                     continue;
                 };
