@@ -859,7 +859,7 @@ impl Assoc {
                         && self.group[j] == self.group[i]
                         && matches!((here, there), (Some(a), Some(b)) if a.distance(b) < 4.0 * expected)
                 });
-                if !beside && radius > OVERSIZE * expected + OVERSIZE_SLACK_PX {
+                if !beside && oversize(radius, expected) {
                     t.drop_marker(i);
                     let w = &mut self.work[i];
                     w.live[side.index()] = false;
@@ -1616,6 +1616,12 @@ fn whole_balls(radii: &[Option<[f64; 2]>; 6]) -> Option<[bool; 6]> {
     }
     let median = median(&mut all[..n]);
     Some(radii.map(|r| r.is_some_and(|r| r.iter().all(|&v| v >= WHOLE_SHARE * median))))
+}
+
+/// Whether a disk of `radius_px` is wider than one ball whose image radius is
+/// `expected_px` ([`OVERSIZE`]).
+fn oversize(radius_px: f64, expected_px: f64) -> bool {
+    radius_px > OVERSIZE * expected_px + OVERSIZE_SLACK_PX
 }
 
 fn px(p: Point) -> DVec2 {

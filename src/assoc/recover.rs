@@ -4,7 +4,7 @@
 use glam::{DVec2, DVec3};
 
 use super::start::Pairing;
-use super::{camera, in_depth_range, ray, Assoc, Side, DEPTH_RANGE, OVERSIZE, OVERSIZE_SLACK_PX};
+use super::{camera, in_depth_range, oversize, px, ray, Assoc, Side, DEPTH_RANGE};
 use crate::body::{Near, PointEstimate, Shell, SEGMENTS, STEREO_SIGMAS};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
@@ -115,8 +115,7 @@ pub(super) fn balls_under(t: &CameraTracker, k: usize, g: usize) -> Option<HVec<
     } else {
         let r = view.radius.to_num::<f64>();
         for b in balls() {
-            let d = (b.centre().u() - p.u()).hypot(b.centre().v() - p.v());
-            if d <= r + super::start::blob_radius_px(b) {
+            if px(b.centre()).distance(px(p)) <= r + super::start::blob_radius_px(b) {
                 let _ = out.push(*b);
             }
         }
@@ -466,8 +465,8 @@ impl Assoc {
     /// Marker `i` is lost in both views and the pair a same-colour sibling `j` is tracked
     /// on (the regions under its views, [`balls_under`]) fits it, and a free pair fits
     /// `j` (the caller takes it over a free pair that fits `i` only on the conditions of
-    /// [`EXCHANGE_GAIN`]): the two hands met, one hid the other, and as they parted `j`'s filter followed `i`'s ball (the
-    /// filters see colour only). Both markers explained, each within its own segments,
+    /// [`EXCHANGE_GAIN`]): the two hands met, one hid the other, and as they parted `j`'s
+    /// filter followed `i`'s ball (the filters see colour only). Both markers explained, each within its own segments,
     /// reach and motion, beats `j` where it is and `i` unexplained: the exchange is taken
     /// when `i`'s cost there plus `j`'s at the free pair is below `j`'s where it is plus
     /// `i`'s number of constraint terms (what `i` at the edge of every tolerance would
@@ -766,28 +765,26 @@ impl Assoc {
         })
     }
 
-    /// Whether region `b` in `side`, paired at `p`, may be taken by lost marker `i` as far
-    /// as its size goes: a region held by a sibling that was not accepted ([`Assoc::may_take`])
-    /// only when it is one ball's image at `p`'s depth ([`OVERSIZE`]), not the region of
-    /// two balls one behind the other (there the pair's point is wherever the merged
-    /// centre puts it: in `crossing` 320x240 seed 4, +4, 77 cm off in depth).
+    /// Whether region `b` in `side`, held by `holder` ([`Assoc::claimant`]) and paired at
+    /// `p`, may be taken by lost marker `i` as far as its size goes: a region held by a
+    /// sibling that was not accepted ([`Assoc::may_take`]) only when it is one ball's image
+    /// at `p`'s depth ([`oversize`]), not the region of two balls one behind the other
+    /// (there the pair's point is wherever the merged centre puts it: in `crossing`
+    /// 320x240 seed 4, +4, 77 cm off in depth).
     fn one_ball_if_held(
         &self,
         i: usize,
+        holder: Option<usize>,
         side: Side,
-        t: &CameraTracker,
         b: &Blob,
         p: &Pairing,
         cal: &StereoCalibration,
     ) -> bool {
-        let Some(j) = self.claimant(i, side, t, b) else {
-            return true;
-        };
-        if self.in_front(i, j) {
+        if holder.is_none_or(|j| self.in_front(i, j)) {
             return true;
         }
         self.image_radius_px(i, camera(cal, side), p.world)
-            .is_some_and(|r| super::start::blob_radius_px(b) <= OVERSIZE * r + OVERSIZE_SLACK_PX)
+            .is_some_and(|r| !oversize(super::start::blob_radius_px(b), r))
     }
 
     /// How well a pairing fits marker `i`: `None` if its size, a segment to an accepted
@@ -991,20 +988,20 @@ impl Assoc {
         }
         let mut best: Option<(f64, Blob, Blob, Pairing)> = None;
         for lb in left.blobs(g) {
-            if !lb.is_marker_like() || !self.may_take(i, self.claimant(i, Side::Left, left, lb)) {
+            let lj = self.claimant(i, Side::Left, left, lb);
+            if !lb.is_marker_like() || !self.may_take(i, lj) {
                 continue;
             }
             for rb in right.blobs(g) {
-                if !rb.is_marker_like()
-                    || !self.may_take(i, self.claimant(i, Side::Right, right, rb))
-                {
+                let rj = self.claimant(i, Side::Right, right, rb);
+                if !rb.is_marker_like() || !self.may_take(i, rj) {
                     continue;
                 }
                 let Some(p) = self.pair(cal, lb, rb) else {
                     continue;
                 };
-                if !self.one_ball_if_held(i, Side::Left, left, lb, &p, cal)
-                    || !self.one_ball_if_held(i, Side::Right, right, rb, &p, cal)
+                if !self.one_ball_if_held(i, lj, Side::Left, lb, &p, cal)
+                    || !self.one_ball_if_held(i, rj, Side::Right, rb, &p, cal)
                 {
                     continue;
                 }

@@ -732,6 +732,14 @@ fn both_hands_tracked_at(v: &[Verdict; 6], end: &[DVec3; 6]) {
     }
 }
 
+/// In both cameras the left hand's filter on the right hand's ball, the right hand lost.
+fn left_hand_on_the_right_ones_ball(rig: &mut Rig) {
+    for t in [&mut rig.left, &mut rig.right] {
+        t.swap_markers(2, 5);
+        t.drop_marker(5);
+    }
+}
+
 #[test]
 fn a_hand_found_again_where_its_sibling_was_takes_its_ball_back_when_the_arms_say_so() {
     let (mut rig, end) = with_hands_together();
@@ -739,10 +747,7 @@ fn a_hand_found_again_where_its_sibling_was_takes_its_ball_back_when_the_arms_sa
     // hand's filter followed the right hand's ball, its track with it (nothing in the
     // tracks says which is which). The right hand is lost; its own ball is free, and
     // 6.5 cm off its forearm's length it fits it too.
-    for t in [&mut rig.left, &mut rig.right] {
-        t.swap_markers(2, 5);
-        t.drop_marker(5);
-    }
+    left_hand_on_the_right_ones_ball(&mut rig);
     for m in [2, 5] {
         rig.assoc.memory[m].at = rig.assoc.frame - PREDICT_FRAMES - 1;
     }
@@ -968,10 +973,7 @@ fn after_a_meeting_a_siblings_dragged_track_does_not_keep_it_on_the_other_ball()
     // As the hands parted, the left hand's filter followed the right hand's ball, and its
     // track with it: its prediction is on that ball and rules its own out. The right hand
     // is lost, its track old. The forearms say which ball is whose.
-    for t in [&mut rig.left, &mut rig.right] {
-        t.swap_markers(2, 5);
-        t.drop_marker(5);
-    }
+    left_hand_on_the_right_ones_ball(&mut rig);
     let a = &mut rig.assoc;
     let vel = (end[5] - end[2]) / 4.0;
     let m = &mut a.memory[2];

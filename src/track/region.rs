@@ -518,8 +518,9 @@ mod tests {
         assert!(!blob(200, 40, 10).is_marker_like()); // a strip
         assert!(!blob(100, 20, 20).is_marker_like()); // a ring's worth
         assert!(blob(8, 4, 2).is_marker_like()); // too small to judge
-                                                 // A 4 px disk on the step-2 grid may fill its 8x8 box to 0.94: too coarse to
-                                                 // tell it from a patch. From 10x10 up a full box is a patch.
+
+        // A 4 px disk on the step-2 grid may fill its 8x8 box to 0.94: too coarse to
+        // tell it from a patch. From 10x10 up a full box is a patch.
         assert!(blob(60, 8, 8).is_marker_like());
         assert!(!blob(100, 10, 10).is_marker_like());
         assert!(!blob(24, 8, 8).is_marker_like()); // a ring's worth still is not
