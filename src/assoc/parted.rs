@@ -40,6 +40,8 @@ pub(super) const MET_FRAMES: u64 = 45;
 const PASS_FRAMES: u64 = 30;
 /// ...and extrapolates their approach this many frames at most.
 const PASS_AHEAD: f64 = 4.0;
+/// An approach is taken from triangulated points at most this many frames old.
+const APPROACH_AGE: u64 = 2;
 
 /// How two same-colour markers moved as their views began to touch: their last 3D points
 /// and velocities, relative (`i`'s minus `j`'s). While one ball hides the other, the
@@ -174,13 +176,16 @@ impl Assoc {
         }
     }
 
-    /// `i`'s and `j`'s motion now, from their last 3D points (triangulated this frame or
-    /// the one before), as an [`Approach`]; none without both, or when they are not
-    /// closing in on each other (two filters that parted and touch again bring no
-    /// approach).
-    fn approach_of(&self, i: usize, j: usize) -> Option<Approach> {
+    /// `i`'s and `j`'s motion now, from their last triangulated points (this frame or
+    /// within [`APPROACH_AGE`] before), as an [`Approach`]; none without both, or when
+    /// they are not closing in on each other (two filters that parted and touch again
+    /// bring no approach). A hand going behind the other is often seen by one camera only
+    /// for a frame or two before the views touch: its last point and velocity are still
+    /// how it came (in the child's `dance` at 320x240 the rear hand had no approach in
+    /// most crossings, and the hands came out swapped).
+    pub(super) fn approach_of(&self, i: usize, j: usize) -> Option<Approach> {
         let (mi, mj) = (&self.memory[i], &self.memory[j]);
-        let fresh = |m: &super::Memory| m.at_3d + 1 >= self.frame && m.at == m.at_3d;
+        let fresh = |m: &super::Memory| m.at_3d + APPROACH_AGE >= self.frame;
         let (a, b) = (mi.seen_3d?, mj.seen_3d?);
         let (apart, closing) = (a - b, mi.vel - mj.vel);
         (fresh(mi) && fresh(mj) && closing.dot(apart) < 0.0).then_some(Approach {
@@ -192,10 +197,13 @@ impl Assoc {
 
     /// Two same-colour arm markers that met and parted, both accepted and their balls
     /// apart in both images, on the sides of each other their approach ruled out. As
-    /// their views began to touch they were closing along the line between them fast
-    /// enough to be past each other by a ball's diameter within [`PASS_AHEAD`] frames at
-    /// constant velocity (the particle filter's own prediction, kept through the merge);
-    /// the points put them back where they came from by a ball radius. Where the crossed
+    /// their views began to touch they were closing fast enough to cover the distance
+    /// between them and a ball's diameter more within [`PASS_AHEAD`] frames at constant
+    /// velocity (the particle filter's own prediction, kept through the merge); the
+    /// points put them back where they came from, along that motion, by a ball radius.
+    /// (Along the motion, not along the line between them: a hand passing behind the
+    /// other is apart in depth as well, and along that tilted line the crossing hands
+    /// seemed to stay on their sides.) Where the crossed
     /// assignment fits both markers' segments too, the filters followed the merged region
     /// back out the way it came, and are exchanged. Only there does this decide: a
     /// child's forearms crossed with the elbows near the middle, or two hands over the
@@ -207,7 +215,9 @@ impl Assoc {
     /// child's hands crossing in front of the chest came out swapped for 19-20 frames in
     /// 3 of 6 runs (22 swaps, 20 wrong runs over 2 frames); after, 5 swaps and 1 wrong
     /// run. At 320x240 the child's swaps went 18 → 30: the exchange there is right, but
-    /// later crossings (hands over the head, elbows hidden) went the other way.
+    /// later crossings (hands over the head, elbows hidden) went the other way. The
+    /// motion axis and [`APPROACH_AGE`] then took the child at 320x240 from 21 swaps and
+    /// 20 wrong runs to 9 and 11 (the shared sweep unchanged).
     pub(super) fn check_passing(
         &mut self,
         left: &mut CameraTracker,
@@ -226,7 +236,9 @@ impl Assoc {
                 let Some((a, b)) = self.met_and_accepted(i, j) else {
                     continue;
                 };
-                let Some(axis) = ap.apart.try_normalize() else {
+                // Along their motion, not the line between them: one hand passing behind
+                // the other is apart in depth too, and that part does not close.
+                let Some(axis) = (-ap.closing).try_normalize() else {
                     continue;
                 };
                 let closing = -ap.closing.dot(axis);

@@ -831,8 +831,9 @@ fn two_filters_on_halves_of_one_ball_share_it_and_a_crescent_coming_out_does_not
 /// [`with_hands_together`]'s rig with the two hands' filters on each other's balls and
 /// their tracks with them (both followed the merged region back out the way it came), and
 /// the two hands' approach as it was when their views began to touch, 5 frames ago: each
-/// hand where the other is now, closing at `closing` m/frame along the line between them.
-fn hands_parted_back(closing: f64) -> (Rig, [DVec3; 6]) {
+/// hand where the other is now and `depth` m farther apart along z (one passing behind the
+/// other), closing at `closing` m/frame along x (the line between them now).
+fn hands_parted_back(closing: f64, depth: f64) -> (Rig, [DVec3; 6]) {
     let (mut rig, end) = with_hands_together();
     for t in [&mut rig.left, &mut rig.right] {
         t.swap_markers(2, 5);
@@ -846,7 +847,7 @@ fn hands_parted_back(closing: f64) -> (Rig, [DVec3; 6]) {
     let apart = end[5] - end[2];
     a.approach[2][5] = parted::Approach {
         at: a.frame + 1 - 5,
-        apart,
+        apart: apart + DVec3::Z * depth,
         closing: -apart.normalize() * closing,
     };
     (rig, end)
@@ -857,7 +858,7 @@ fn two_hands_that_were_passing_each_other_come_out_on_the_far_sides() {
     // Both ways fit the forearms (6.7 cm off is within their tolerance): only the
     // approach tells. At 6 cm a frame they were past each other by 12 cm within 4 frames;
     // the filters put them back where they came from.
-    let (mut rig, end) = hands_parted_back(0.06);
+    let (mut rig, end) = hands_parted_back(0.06, 0.0);
     let v = rig.step(&person(&end));
     both_hands_tracked_at(&v, &end);
 }
@@ -866,7 +867,7 @@ fn two_hands_that_were_passing_each_other_come_out_on_the_far_sides() {
 fn two_hands_that_were_closing_slowly_keep_the_balls_they_hold() {
     // At 1 cm a frame they would not have reached each other in 4 frames: the approach
     // says nothing, and the held assignment (which fits the forearms) stays.
-    let (mut rig, end) = hands_parted_back(0.01);
+    let (mut rig, end) = hands_parted_back(0.01, 0.0);
     let v = rig.step(&person(&end));
     for (m, other) in [(2, 5), (5, 2)] {
         assert_eq!(v[m].status, Status::Tracked, "{m}: {:?}", v[m]);
@@ -875,6 +876,43 @@ fn two_hands_that_were_closing_slowly_keep_the_balls_they_hold() {
             "{m}: {v:?}"
         );
     }
+}
+
+#[test]
+fn an_approach_is_taken_from_points_triangulated_up_to_two_frames_ago() {
+    let (mut rig, _) = started_on_tpose();
+    let a = &mut rig.assoc;
+    let f = a.frame;
+    for (m, x) in [(2, 0.1), (5, -0.1)] {
+        let mem = &mut a.memory[m];
+        mem.seen_3d = Some(DVec3::new(x, 1.2, 0.0));
+        mem.vel = DVec3::new(-0.3 * x, 0.0, 0.0);
+        mem.at_3d = f;
+        mem.at = f;
+    }
+    assert!(a.approach_of(2, 5).is_some());
+    // The right hand seen by one camera only for the last two frames (going behind the
+    // other): its last point and velocity are still how it came.
+    a.memory[5].at_3d = f - 2;
+    assert!(a.approach_of(2, 5).is_some());
+    a.memory[5].at_3d = f - 3;
+    assert!(a.approach_of(2, 5).is_none());
+    // Moving apart: no approach.
+    a.memory[5].at_3d = f;
+    a.memory[5].vel = -a.memory[5].vel;
+    a.memory[2].vel = -a.memory[2].vel;
+    assert!(a.approach_of(2, 5).is_none());
+}
+
+#[test]
+fn a_hand_passing_behind_the_other_is_measured_along_their_motion() {
+    // One hand 10 cm behind the other as they began to touch, closing at 6 cm a frame
+    // along x: past each other by 12 cm within 4 frames along their motion. Along the
+    // line between them (tilted 40 degrees into depth) they closed at only 4.6 cm a
+    // frame, and the passing was not seen.
+    let (mut rig, end) = hands_parted_back(0.06, 0.1);
+    let v = rig.step(&person(&end));
+    both_hands_tracked_at(&v, &end);
 }
 
 #[test]
