@@ -605,8 +605,10 @@ impl Assoc {
     /// one camera only (the other's view of it is hidden). A free ball-shaped region in
     /// one view whose ray passes where the segments to accepted neighbours and the
     /// marker's own prediction put it (at least two such terms, all consistent, as a
-    /// view tracked alone is checked), with the marker's size at that depth, and not on a
-    /// known distractor, is taken as its view there. The cheapest over both views.
+    /// view tracked alone is checked), with the marker's size at that depth, not on a
+    /// known distractor and not one ball with a region of the other view elsewhere
+    /// ([`Assoc::paired_elsewhere`]), is taken as its view there. The cheapest over both
+    /// views.
     ///
     /// With no accepted neighbour (a hand whose elbow is seen by one camera only too: one
     /// behind a pole from each camera), an accepted marker two segments away (the
@@ -676,12 +678,53 @@ impl Assoc {
                 if self.near_distractor(self.group[i], side, cam, centre, radius_m, 2.0) {
                     continue;
                 }
+                let other = side.other();
+                if scanned[other.index()] {
+                    let o = match other {
+                        Side::Left => left,
+                        Side::Right => right,
+                    };
+                    if self.paired_elsewhere(i, side, b, o, radius_m, cal) {
+                        continue;
+                    }
+                }
                 if best.as_ref().is_none_or(|(c, ..)| cost < *c) {
                     best = Some((cost, side, *b, x));
                 }
             }
         }
         best.map(|(_, side, b, _)| (side, b))
+    }
+
+    /// Whether region `b` of camera `side` is, with a free marker-like region of tracker
+    /// `o` (the other camera, scanned this frame), one ball of radius `radius_m` whose
+    /// point does not fit marker `i` ([`Assoc::fit`]). A ball both cameras see is where
+    /// its pair puts it: that a point on one view's ray fits is no reason to report it
+    /// there. In `dance` 640x480 with the rig 2 m away (held-out, frames 512-517), the left
+    /// elbow, hidden in the right view, was found in the left one on a ball of its colour
+    /// standing in the room, 40 px off, for 5 frames.
+    pub(super) fn paired_elsewhere(
+        &self,
+        i: usize,
+        side: Side,
+        b: &Blob,
+        o: &CameraTracker,
+        radius_m: f64,
+        cal: &StereoCalibration,
+    ) -> bool {
+        let Some(g) = o.group_of(i) else {
+            return false;
+        };
+        o.blobs(g).iter().any(|ob| {
+            if !ob.is_marker_like() || self.claimed(i, side.other(), o, ob) {
+                return false;
+            }
+            let p = match side {
+                Side::Left => self.pair(cal, b, ob),
+                Side::Right => self.pair(cal, ob, b),
+            };
+            p.is_some_and(|p| p.fits_ball(radius_m) && self.fit(i, &p).is_none())
+        })
     }
 
     /// Whether every same-colour sibling of marker `i` is placed in both views.

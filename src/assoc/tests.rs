@@ -1021,3 +1021,37 @@ fn after_a_meeting_a_siblings_dragged_track_does_not_keep_it_on_the_other_ball()
     let v = rig.step(&person(&end));
     both_hands_tracked_at(&v, &end);
 }
+
+#[test]
+fn a_region_one_ball_with_the_other_views_elsewhere_is_not_a_single_view() {
+    // A hand-coloured ball on a shelf, seen by both cameras, and the person in the T-pose.
+    let (mut rig, mut balls) = started_on_tpose();
+    let shelf = DVec3::new(-1.2, 1.4, -0.4);
+    balls.push((shelf, BLUE));
+    let g = rig.left.group_of(2).unwrap();
+    let (lb, rb) = (
+        render(&rig.cal.left, &balls),
+        render(&rig.cal.right, &balls),
+    );
+    let lf = YuyvFrame::new_checked(&lb[..], W, H).unwrap();
+    let rf = YuyvFrame::new_checked(&rb[..], W, H).unwrap();
+    rig.left.scan(&lf, 1 << g, None);
+    rig.right.scan(&rf, 1 << g, None);
+    let blob_at = |x: DVec3| {
+        let q = rig.cal.left.project(x).unwrap();
+        *rig.left
+            .blobs(g)
+            .iter()
+            .find(|b| b.contains(Point::from_f64(q.x, q.y), 2))
+            .unwrap()
+    };
+    let elsewhere = |b: &crate::track::region::Blob| {
+        rig.assoc
+            .paired_elsewhere(2, Side::Left, b, &rig.right, BALL, &rig.cal)
+    };
+    // The shelf ball's point is nowhere near the left forearm: a point on its left ray
+    // that fits the forearm is no reason to take it as the left hand's view.
+    assert!(elsewhere(&blob_at(shelf)));
+    // The left hand's own ball pairs where the hand fits.
+    assert!(!elsewhere(&blob_at(tpose()[2])));
+}
