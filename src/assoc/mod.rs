@@ -110,7 +110,8 @@ pub enum Reason {
     Body,
     /// It jumped away from where its own motion puts it.
     Motion,
-    /// Its view sits in a region of its colour much larger than a ball.
+    /// Its view is not one whole ball's size: inside a region of its colour much larger
+    /// than a ball (a poster, a rug), or a sliver of a ball all but hidden.
     Region,
     /// A nearer marker of the same colour hides it in a view.
     Hidden,
@@ -237,6 +238,16 @@ const RING_MAX: u8 = 200;
 /// the poster with its disk under 1.1 times the ball: a bias this check cannot see.)
 const OVERSIZE: f64 = 1.25;
 const OVERSIZE_SLACK_PX: f64 = 1.0;
+/// A view whose disk is under this share of the ball's image radius at the marker's depth
+/// shows under a fifth of the ball (0.45² ≈ 0.2): a sliver beside what hides it, whose
+/// centre is not the ball's. Its view is dropped, and found again when the ball shows.
+/// On the shared sweep the four wrong runs over 2 frames were this: in `dance` 640x480
+/// (frames 265-267) an elbow all but behind the forearm was reported 22-27 mm off. And a
+/// child's elbow shown whole again after it was behind its forearm kept the filter's
+/// shrunk disk (2.5 px of 7.4), 4.6 px off the ball's centre and 19 cm off in 3D for
+/// 20 frames, because around so small a disk the whole ball is a large region
+/// (`refine`); dropped, the view is found again on the whole ball.
+const UNDERSIZE: f64 = 0.45;
 /// Two same-colour balls closer than this share of a diameter (plus the stereo σ) are
 /// one ball seen by two filters.
 const MERGED_SHARE: f64 = 0.8;
@@ -537,7 +548,7 @@ impl Assoc {
             }
         }
         self.triangulate_live(left, right, cal);
-        self.check_oversize(left, right, cal);
+        self.check_size(left, right, cal);
         self.check_distractors(left, right);
         self.unswap(left, right, cal);
         self.check_motion();
@@ -825,9 +836,9 @@ impl Assoc {
     }
 
     /// Drops views whose disk is much wider than the ball at the marker's depth (this
-    /// frame's point, else its last 3D): [`OVERSIZE`]. A marker that loses a view loses
-    /// this frame's point with it.
-    fn check_oversize(
+    /// frame's point, else its last 3D), [`OVERSIZE`], or much smaller, [`UNDERSIZE`]. A
+    /// marker that loses a view loses this frame's point with it.
+    fn check_size(
         &mut self,
         left: &mut CameraTracker,
         right: &mut CameraTracker,
@@ -845,6 +856,11 @@ impl Assoc {
                 let Some(expected) = self.image_radius_px(i, cam, x) else {
                     continue;
                 };
+                // Small at its last 3D point too: views that disagree in 3D (two filters
+                // swapped in one camera) make a point at any depth.
+                let last = self.memory[i]
+                    .world
+                    .and_then(|w| self.image_radius_px(i, cam, w));
                 let t = Self::tracker(side, left, right);
                 let views = t.views();
                 let radius: f64 = views[i].radius.to_num();
@@ -859,7 +875,8 @@ impl Assoc {
                         && self.group[j] == self.group[i]
                         && matches!((here, there), (Some(a), Some(b)) if a.distance(b) < 4.0 * expected)
                 });
-                if !beside && oversize(radius, expected) {
+                let undersize = radius < UNDERSIZE * expected.min(last.unwrap_or(expected));
+                if undersize || (!beside && oversize(radius, expected)) {
                     t.drop_marker(i);
                     let w = &mut self.work[i];
                     w.live[side.index()] = false;

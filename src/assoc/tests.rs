@@ -1055,3 +1055,17 @@ fn a_region_one_ball_with_the_other_views_elsewhere_is_not_a_single_view() {
     // The left hand's own ball pairs where the hand fits.
     assert!(!elsewhere(&blob_at(tpose()[2])));
 }
+
+#[test]
+fn a_view_much_smaller_than_the_ball_is_not_reported() {
+    // The balls as they are, each view's disk its ball's image: only the size the ball
+    // is known to have (measured at the start) is changed, so that the disks are a share
+    // of it, as the disk of a ball all but hidden is.
+    for (share, reported) in [(0.5, true), (0.4, false)] {
+        let (mut rig, balls) = started_on_tpose();
+        rig.assoc.memory[1].radius_m /= share;
+        let v = rig.step(&balls);
+        assert_eq!(v[1].left, reported, "{share}: {:?}", v[1]);
+        assert_eq!(v[1].right, reported, "{share}: {:?}", v[1]);
+    }
+}
