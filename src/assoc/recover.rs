@@ -902,7 +902,12 @@ impl Assoc {
     }
 
     /// Marker `i` is seen in `anchor` only: its region in the other view, along the
-    /// anchor's epipolar line.
+    /// anchor's epipolar line. A region a same-colour sibling holds is taken on the pair
+    /// recovery's rules ([`Assoc::may_take`]): in `dance` 640x480 with the lens (+0,
+    /// frames 343-360), as the hands crossed the right hand's filter in the left view
+    /// followed the left hand's ball; seen by that view alone, it was reported there for
+    /// 18 frames, and the left hand, seen by the right camera, could not take its own ball
+    /// back.
     fn recover_view(
         &self,
         i: usize,
@@ -921,7 +926,10 @@ impl Assoc {
         let a = super::parted::view_blob(ta, i)?;
         let mut best: Option<(f64, Blob, Pairing)> = None;
         for b in tl.blobs(g) {
-            if !b.is_marker_like() || self.claimed(i, anchor.other(), tl, b) {
+            // A region a sibling holds, on the rules of the pair recovery (`may_take`,
+            // `one_ball_if_held`).
+            let holder = self.claimant(i, anchor.other(), tl, b);
+            if !b.is_marker_like() || !self.may_take(i, holder) {
                 continue;
             }
             let pairing = match anchor {
@@ -929,6 +937,9 @@ impl Assoc {
                 Side::Right => self.pair(cal, b, &a),
             };
             let Some(p) = pairing else { continue };
+            if !self.one_ball_if_held(i, holder, anchor.other(), b, &p, cal) {
+                continue;
+            }
             let Some(cost) = self.fit(i, &p) else {
                 continue;
             };
