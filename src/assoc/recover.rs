@@ -908,7 +908,7 @@ impl Assoc {
     /// followed the left hand's ball; seen by that view alone, it was reported there for
     /// 18 frames, and the left hand, seen by the right camera, could not take its own ball
     /// back.
-    fn recover_view(
+    pub(super) fn recover_view(
         &self,
         i: usize,
         anchor: Side,

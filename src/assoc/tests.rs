@@ -1069,3 +1069,33 @@ fn a_view_much_smaller_than_the_ball_is_not_reported() {
         assert_eq!(v[1].right, reported, "{share}: {:?}", v[1]);
     }
 }
+
+#[test]
+fn a_view_found_on_the_epipolar_line_may_be_on_a_ball_an_unaccepted_sibling_holds() {
+    // In the left camera the right hand's filter on the left hand's ball, the left
+    // hand's own view lost there; the right camera sees the left hand, not the right one.
+    let (mut rig, balls) = started_on_tpose();
+    let lb = render(&rig.cal.left, &balls);
+    let lf = YuyvFrame::new_checked(&lb[..], W, H).unwrap();
+    let g = rig.left.group_of(2).unwrap();
+    rig.left.scan(&lf, 1 << g, None);
+    let p = rig.left.views()[2].position.unwrap();
+    let own = *rig.left.blobs(g).iter().find(|b| b.contains(p, 2)).unwrap();
+    rig.left.respawn(5, &own, &lf, true);
+    rig.left.drop_marker(2);
+    rig.right.drop_marker(5);
+    let a = &mut rig.assoc;
+    a.work[2].live = [false, true];
+    a.work[5].live = [true, false];
+    a.work[5].respawned = false;
+    let found = |a: &Assoc| {
+        a.recover_view(2, Side::Right, &rig.left, &rig.right, &rig.cal)
+            .and_then(|(l, _, _)| l)
+    };
+    // The right hand seen by that view alone, not accepted: the ball is the left hand's.
+    a.work[5].accepted = false;
+    assert_eq!(found(a), Some(own));
+    // Accepted (its views agreed in 3D), its hold stands.
+    a.work[5].accepted = true;
+    assert_eq!(found(a), None);
+}
