@@ -391,6 +391,9 @@ pub struct Assoc {
     /// this order along the image at the start.
     order: [u8; MAX_MARKERS],
     started: bool,
+    /// The right shoulder's point minus the left one's when both were first triangulated
+    /// after the start (the T-pose): which way the person faces ([`Assoc::check_facing`]).
+    facing: Option<DVec3>,
     body: Option<BodyModel>,
     /// Colour group of each marker (as the trackers group them at the start).
     group: [usize; MAX_MARKERS],
@@ -444,6 +447,7 @@ impl Assoc {
             recovery,
             order,
             started: false,
+            facing: None,
             body: None,
             group: [0; MAX_MARKERS],
             distractors: HVec::new(),
@@ -555,6 +559,7 @@ impl Assoc {
         self.check_body();
         self.check_depth_order(left, right, cal);
         self.check_passing(left, right, cal);
+        self.check_facing(left, right);
         self.check_merged(left, right, cal);
         // Blame: a marker whose two views are not accepted together.
         for i in 0..n {
@@ -1243,6 +1248,56 @@ impl Assoc {
 
     /// Markers `i` and `j` hold each other's balls in both cameras: the filters, this
     /// frame's checks and the two tracks' motion change hands.
+    /// The two shoulders, both accepted, the other way round along the line between them
+    /// than at the start by over half its length: the person would have turned more than
+    /// 120 degrees, away from the cameras. Each side's chain fits its segments mirrored as
+    /// well as straight (every segment has its twin), so once the hands, then the elbows,
+    /// then the shoulders had been exchanged one by one, nothing in the body said so: in
+    /// `dance` 320x240 with the child (+11, on ff3f238) all six markers were mirrored from
+    /// frame 293, for 347 frames (74 identity swaps). The shoulders' filters are exchanged
+    /// back, then the elbows' and the hands' where the exchange fits their segments to the
+    /// markers above them better (crossed hands stay crossed). Never fired on the sweeps
+    /// of this commit's tree (150 shared runs, 72 held-out).
+    fn check_facing(&mut self, left: &mut CameraTracker, right: &mut CameraTracker) {
+        let (Some(l), Some(r), Some(facing), Some(body)) =
+            (self.arm[0], self.arm[3], self.facing, self.body)
+        else {
+            return;
+        };
+        let point = |a: &Assoc, m: usize| a.work[m].est.filter(|_| a.work[m].accepted).map(|e| e.x);
+        let (Some(a), Some(b)) = (point(self, l), point(self, r)) else {
+            return;
+        };
+        if (b - a).dot(facing) >= -0.5 * facing.length_squared() {
+            return;
+        }
+        self.exchange_tracks(l, r, left, right);
+        // Elbows (role 1, 4) to the shoulders, then hands (2, 5) to the elbows.
+        for k in [1, 2] {
+            let (Some(li), Some(ri), Some(lu), Some(ru)) = (
+                self.arm[k],
+                self.arm[k + 3],
+                self.arm[k - 1],
+                self.arm[k + 2],
+            ) else {
+                continue;
+            };
+            let (Some(x), Some(y), Some(px), Some(py)) = (
+                point(self, li),
+                point(self, ri),
+                point(self, lu),
+                point(self, ru),
+            ) else {
+                continue;
+            };
+            let (sl, sr) = (k, k + 2);
+            let off = |x: DVec3, p: DVec3, s: usize| (x.distance(p) - body.lengths[s]).abs();
+            if off(y, px, sl) + off(x, py, sr) < off(x, px, sl) + off(y, py, sr) {
+                self.exchange_tracks(li, ri, left, right);
+            }
+        }
+    }
+
     fn exchange_tracks(
         &mut self,
         i: usize,
@@ -1453,6 +1508,13 @@ impl Assoc {
         }
         self.note_depth_order(cal);
         self.note_meetings(left, right);
+        if let (None, Some(l), Some(r)) = (self.facing, self.arm[0], self.arm[3]) {
+            if let (Some(a), Some(b)) = (self.work[l].est, self.work[r].est) {
+                if self.work[l].accepted && self.work[r].accepted {
+                    self.facing = Some(b.x - a.x);
+                }
+            }
+        }
         self.refine_model(left, right, cal);
     }
 

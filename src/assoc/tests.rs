@@ -1099,3 +1099,23 @@ fn a_view_found_on_the_epipolar_line_may_be_on_a_ball_an_unaccepted_sibling_hold
     a.work[5].accepted = true;
     assert_eq!(found(a), None);
 }
+
+#[test]
+fn a_mirrored_body_is_turned_back_at_the_shoulders() {
+    // Every same-colour pair exchanged in both cameras, tracks and all: each side's chain
+    // fits its segments mirrored as well as straight.
+    let (mut rig, balls) = started_on_tpose();
+    for (i, j) in [(0, 3), (1, 4), (2, 5)] {
+        rig.assoc
+            .exchange_tracks(i, j, &mut rig.left, &mut rig.right);
+    }
+    let mut v = rig.step(&balls);
+    for _ in 0..4 {
+        v = rig.step(&balls);
+    }
+    for (m, v) in v.iter().enumerate() {
+        assert_eq!(v.status, Status::Tracked, "{}: {v:?}", ARM_MARKERS[m]);
+        let e = v.world.unwrap().distance(tpose()[m]);
+        assert!(e < 0.05, "{}: {e} m", ARM_MARKERS[m]);
+    }
+}
