@@ -67,8 +67,8 @@ use glam::{DVec2, DVec3};
 use heapless::Vec as HVec;
 
 use crate::body::{
-    best_on_ray, median, BodyModel, Near, PointEstimate, Shell, ARM_MARKERS, SEGMENTS,
-    STEREO_SIGMAS,
+    best_on_ray, median, BodyModel, Near, PointEstimate, Shell, ARM_MARKERS, L_ELBOW, L_HAND,
+    L_SHOULDER, MIRROR_SEGMENT, R_SHOULDER, SEGMENTS, STEREO_SIGMAS,
 };
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
@@ -1246,8 +1246,6 @@ impl Assoc {
         }
     }
 
-    /// Markers `i` and `j` hold each other's balls in both cameras: the filters, this
-    /// frame's checks and the two tracks' motion change hands.
     /// The two shoulders, both accepted, the other way round along the line between them
     /// than at the start by over half its length: the person would have turned more than
     /// 120 degrees, away from the cameras. Each side's chain fits its segments mirrored as
@@ -1259,45 +1257,53 @@ impl Assoc {
     /// markers above them better (crossed hands stay crossed). Never fired on the sweeps
     /// of this commit's tree (150 shared runs, 72 held-out).
     fn check_facing(&mut self, left: &mut CameraTracker, right: &mut CameraTracker) {
-        let (Some(l), Some(r), Some(facing), Some(body)) =
-            (self.arm[0], self.arm[3], self.facing, self.body)
+        let (Some(l), Some(r), Some(facing), Some(body)) = (
+            self.arm[L_SHOULDER],
+            self.arm[R_SHOULDER],
+            self.facing,
+            self.body,
+        ) else {
+            return;
+        };
+        let (Some(a), Some(b)) = (self.accepted_at(L_SHOULDER), self.accepted_at(R_SHOULDER))
         else {
             return;
         };
-        let point = |a: &Assoc, m: usize| a.work[m].est.filter(|_| a.work[m].accepted).map(|e| e.x);
-        let (Some(a), Some(b)) = (point(self, l), point(self, r)) else {
-            return;
-        };
-        if (b - a).dot(facing) >= -0.5 * facing.length_squared() {
+        if (b.x - a.x).dot(facing) >= -0.5 * facing.length_squared() {
             return;
         }
         self.exchange_tracks(l, r, left, right);
-        // Elbows (role 1, 4) to the shoulders, then hands (2, 5) to the elbows.
-        for k in [1, 2] {
-            let (Some(li), Some(ri), Some(lu), Some(ru)) = (
-                self.arm[k],
-                self.arm[k + 3],
-                self.arm[k - 1],
-                self.arm[k + 2],
-            ) else {
+        // The elbows to the shoulders, then the hands to the elbows: the left arm's role
+        // `k` ends the segment `k` (`SEGMENTS`), the right arm's twin is `k + R_SHOULDER`.
+        for k in [L_ELBOW, L_HAND] {
+            let (Some(li), Some(ri)) = (self.arm[k], self.arm[k + R_SHOULDER]) else {
                 continue;
             };
             let (Some(x), Some(y), Some(px), Some(py)) = (
-                point(self, li),
-                point(self, ri),
-                point(self, lu),
-                point(self, ru),
+                self.accepted_at(k),
+                self.accepted_at(k + R_SHOULDER),
+                self.accepted_at(k - 1),
+                self.accepted_at(k - 1 + R_SHOULDER),
             ) else {
                 continue;
             };
-            let (sl, sr) = (k, k + 2);
-            let off = |x: DVec3, p: DVec3, s: usize| (x.distance(p) - body.lengths[s]).abs();
-            if off(y, px, sl) + off(x, py, sr) < off(x, px, sl) + off(y, py, sr) {
+            let (sl, sr) = (k, MIRROR_SEGMENT[k]);
+            let off = |x: &PointEstimate, p: &PointEstimate, s: usize| {
+                (x.x.distance(p.x) - body.lengths[s]).abs()
+            };
+            if off(&y, &px, sl) + off(&x, &py, sr) < off(&x, &px, sl) + off(&y, &py, sr) {
                 self.exchange_tracks(li, ri, left, right);
             }
         }
     }
 
+    /// This frame's point of the arm marker with role `role`, when it is accepted.
+    pub(super) fn accepted_at(&self, role: usize) -> Option<PointEstimate> {
+        self.arm[role].and_then(|j| self.work[j].est.filter(|_| self.work[j].accepted))
+    }
+
+    /// Markers `i` and `j` hold each other's balls in both cameras: the filters, this
+    /// frame's checks and the two tracks' motion change hands.
     fn exchange_tracks(
         &mut self,
         i: usize,
@@ -1508,11 +1514,10 @@ impl Assoc {
         }
         self.note_depth_order(cal);
         self.note_meetings(left, right);
-        if let (None, Some(l), Some(r)) = (self.facing, self.arm[0], self.arm[3]) {
-            if let (Some(a), Some(b)) = (self.work[l].est, self.work[r].est) {
-                if self.work[l].accepted && self.work[r].accepted {
-                    self.facing = Some(b.x - a.x);
-                }
+        if self.facing.is_none() {
+            if let (Some(a), Some(b)) = (self.accepted_at(L_SHOULDER), self.accepted_at(R_SHOULDER))
+            {
+                self.facing = Some(b.x - a.x);
             }
         }
         self.refine_model(left, right, cal);

@@ -750,19 +750,16 @@ impl Assoc {
                 None
             }
         };
-        let accepted = |role: usize| {
-            self.arm[role].and_then(|j| self.work[j].est.filter(|_| self.work[j].accepted))
-        };
         for s1 in 0..SEGMENTS.len() {
             let Some(mid) = other(s1, r) else { continue };
-            if accepted(mid).is_some() {
+            if self.accepted_at(mid).is_some() {
                 continue;
             }
             for s2 in 0..SEGMENTS.len() {
                 let Some(far) = other(s2, mid).filter(|&f| f != r && s2 != s1) else {
                     continue;
                 };
-                if let Some(e) = accepted(far) {
+                if let Some(e) = self.accepted_at(far) {
                     let reach = body.lengths[s1]
                         + body.lengths[s2]
                         + body.tolerance(s1)
