@@ -37,8 +37,16 @@ const UNCHECKED_COST_MAX: f64 = 4.0;
 const PASSES: usize = 3;
 
 /// [`Assoc::recover_single`] is tried only this many frames after the marker was last
-/// placed (it has just been lost: its prediction is fresh).
+/// placed (it has just been lost: its prediction is fresh)...
 const SINGLE_AGE_FRAMES: u64 = 3;
+
+/// ...or this many (as long as its prediction lasts) for a marker between two accepted
+/// neighbours (an elbow): a ray through both segment shells is placed by them, not by
+/// the prediction, whose tolerance has grown with the frames. In `dance` 640x480 seed 1
+/// (frames 508-520) the left elbow, hidden from the right camera, was out of the left
+/// one's sight too for 4 frames; seen again by the left camera alone, it waited 7 more
+/// frames for the right one while its shoulder and hand were tracked.
+const SINGLE_AGE_BETWEEN_FRAMES: u64 = super::PREDICT_FRAMES;
 
 /// An exchange with a sibling that met marker `i` lately is taken over a free pair that
 /// fits `i` too when it costs this much less than the straight assignment ([`Assoc::fit`]:
@@ -608,7 +616,8 @@ impl Assoc {
     /// view tracked alone is checked), with the marker's size at that depth, not on a
     /// known distractor and not one ball with a region of the other view elsewhere
     /// ([`Assoc::paired_elsewhere`]), is taken as its view there. The cheapest over both
-    /// views.
+    /// views. Tried for [`SINGLE_AGE_FRAMES`] after the marker was last placed, or
+    /// [`SINGLE_AGE_BETWEEN_FRAMES`] with two accepted neighbours.
     ///
     /// With no accepted neighbour (a hand whose elbow is seen by one camera only too: one
     /// behind a pole from each camera), an accepted marker two segments away (the
@@ -633,7 +642,12 @@ impl Assoc {
         };
         let terms = shells.len() + usize::from(near.is_some()) + usize::from(chain.is_some());
         let age = self.frame.saturating_sub(self.memory[i].at);
-        if terms < 2 || (shells.is_empty() && chain.is_none()) || age > SINGLE_AGE_FRAMES {
+        let max_age = if shells.len() >= 2 {
+            SINGLE_AGE_BETWEEN_FRAMES
+        } else {
+            SINGLE_AGE_FRAMES
+        };
+        if terms < 2 || (shells.is_empty() && chain.is_none()) || age > max_age {
             return None;
         }
         // Unambiguous only: every same-colour sibling is placed in both views (one ray

@@ -373,6 +373,30 @@ fn a_hand_seen_by_one_camera_with_its_elbow_is_found_again_in_that_camera() {
 }
 
 #[test]
+fn an_elbow_lost_for_longer_is_found_again_in_one_camera_between_its_neighbours() {
+    let (mut rig, balls) = started_on_tpose();
+    // The right elbow out of both cameras' sight for 8 frames, its shoulder and hand
+    // tracked: lost in both views.
+    let hidden = without(&balls, 4);
+    for _ in 0..8 {
+        let v = rig.step(&hidden);
+        assert_ne!(v[4].status, Status::Tracked, "{:?}", v[4]);
+    }
+    assert!(rig.left.views()[4].position.is_none());
+    assert!(rig.right.views()[4].position.is_none());
+    // Seen again by the right camera only: its segments to the shoulder and the hand
+    // place it on that camera's ray, 9 frames after it was last placed.
+    let v = rig.step_views(&hidden, &balls);
+    assert_eq!(v[4].status, Status::OneView, "{:?}", v[4]);
+    let seen = rig.right.views()[4].position.unwrap();
+    let truth = rig.cal.right.project(tpose()[4]).unwrap();
+    assert!(
+        (DVec2::new(seen.u(), seen.v()) - truth).length() < 1.0,
+        "{seen:?} against {truth:?}"
+    );
+}
+
+#[test]
 fn a_view_shown_again_is_found_along_the_ray_its_one_view_left_unsure() {
     let (mut rig, balls) = started_on_tpose();
     // The right elbow and hand hidden from the left camera: both tracked in the right
