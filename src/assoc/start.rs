@@ -153,11 +153,13 @@ impl Assoc {
             self.start.last[i] = found[i].map(|(c, _)| centres(&c));
         }
         let whole = self.whole_at_start(&found, left, right, cal);
-        if let Some(model) = self.partial_body(&found, whole) {
+        let mut inferred = [None; 6];
+        if let Some((model, pts)) = self.partial_body(&found, whole) {
             if self.start.models.is_full() {
                 self.start.models.remove(0);
             }
             let _ = self.start.models.push(model);
+            inferred = pts;
         }
         // One layout alone passes every check: start now. Else the same one must come
         // back frame after frame.
@@ -166,12 +168,20 @@ impl Assoc {
         }
 
         // Start: every marker's particles over its regions in both views. A marker left
-        // out of the layout is lost from the start, to be found by recovery.
+        // out of the layout is lost from the start, to be found by recovery; where the
+        // T-pose puts it predicts it there for the first frames, so that one camera
+        // seeing it is enough (in `dance` 640x480 with the child the left hand was hidden
+        // from the left camera at the start and, seen by the right one, was not reported
+        // until it showed in both, 32 frames).
         let radii: HVec<f64, MAX_MARKERS> = found.iter().flatten().map(|(_, r)| *r).collect();
         let mean_radius = radii.iter().sum::<f64>() / radii.len().max(1) as f64;
         for i in 0..self.n {
             let Some((c, radius_m)) = found[i] else {
+                // Never triangulated (`at_3d` 0): its depth is not known from a view.
+                let world = self.role[i].and_then(|r| inferred[r]);
                 self.memory[i] = Memory {
+                    world,
+                    at: if world.is_some() { self.frame } else { 0 },
                     radius_m: mean_radius,
                     ..Memory::default()
                 };
@@ -350,12 +360,13 @@ impl Assoc {
     /// marker measure it again); one of a marker the rig does not have stays 0 and is
     /// never checked (a segment is checked only when both its markers have points). So
     /// does a segment with a marker not `whole` in both views (its centre is off toward
-    /// its visible part) when the other arm's is measured whole.
+    /// its visible part) when the other arm's is measured whole. Also returns the arm
+    /// markers' points, a marker left out placed where the T-pose puts it.
     fn partial_body(
         &self,
         found: &[Option<(Candidate, f64)>; MAX_MARKERS],
         whole: [bool; 6],
-    ) -> Option<BodyModel> {
+    ) -> Option<(BodyModel, [Option<DVec3>; 6])> {
         let pts = self
             .arm
             .map(|i| i.and_then(|i| found[i]).map(|(c, _)| c.world));
@@ -411,7 +422,7 @@ impl Assoc {
                 *length = measured[m];
             }
         }
-        Some(BodyModel { lengths })
+        Some((BodyModel { lengths }, pts))
     }
 
     /// Which candidate is which marker: the T-pose search for the arm markers, then the

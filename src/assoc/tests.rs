@@ -313,6 +313,31 @@ fn a_marker_hidden_at_the_start_is_found_when_it_shows() {
     assert!(v[3].world.unwrap().distance(tpose()[3]) < 0.05);
 }
 
+#[test]
+fn a_hand_hidden_from_one_camera_at_the_start_is_found_in_the_other() {
+    let mut rig = Rig::new();
+    let balls = person(&tpose());
+    // The right hand hidden from the left camera (behind something) while the T-pose is
+    // held: five markers start, the hand is lost.
+    let hidden = without(&balls, 5);
+    let mut v = rig.step_views(&hidden, &balls);
+    for _ in 0..2 {
+        v = rig.step_views(&hidden, &balls);
+    }
+    assert!(rig.assoc.started());
+    assert_eq!(v[5].status, Status::Lost, "{v:?}");
+    // Where the T-pose puts it (past the elbow by the other forearm's length) is its
+    // prediction: with its elbow's segment, that places it on the right camera's ray.
+    let v = rig.step_views(&hidden, &balls);
+    assert_eq!(v[5].status, Status::OneView, "{:?}", v[5]);
+    let seen = rig.right.views()[5].position.unwrap();
+    let truth = rig.cal.right.project(tpose()[5]).unwrap();
+    assert!(
+        (DVec2::new(seen.u(), seen.v()) - truth).length() < 1.0,
+        "{seen:?} against {truth:?}"
+    );
+}
+
 /// The right hand, seen by the right camera alone, remembered `by` metres farther along
 /// that camera's ray than it is (nearer when negative), at rest.
 fn misplace_right_hand_on_its_ray(rig: &mut Rig, by: f64) {
