@@ -1046,10 +1046,20 @@ impl Assoc {
         // With no neighbour placed in 3D and no fresh prediction, an arm marker is tried
         // only within reach of a marker two segments away (a hand from its shoulder while
         // the elbow is seen by one camera only: else each waits for the other), and only
-        // when its same-colour siblings are placed (no pair may be theirs).
+        // when its same-colour siblings are placed (no pair may be theirs). With a
+        // prediction and no neighbour placed, that reach bounds it too: the prediction
+        // loosens by a hand's reach per frame out of sight, the arm does not grow. In
+        // `dance` 640x480 with the child (seed+0, frame 346) the right hand, lost for 15
+        // frames as the hands crossed over the head, its elbow hidden, was found on its
+        // ball in the left view and the left hand's in the right one: a pair 0.54 m in
+        // front of the hand, inside the prediction, 0.62 m from the shoulder where the arm
+        // reaches 0.48 m.
         let mut chain = None;
-        if shells.is_empty() && near.is_none() && self.role[i].is_some() && self.body.is_some() {
-            chain = Some(self.chain_reach(i).filter(|_| self.siblings_placed(i))?);
+        if shells.is_empty() && self.role[i].is_some() && self.body.is_some() {
+            chain = match near {
+                None => Some(self.chain_reach(i).filter(|_| self.siblings_placed(i))?),
+                Some(_) => self.chain_reach(i),
+            };
         }
         let mut best: Option<(f64, Blob, Blob, Pairing)> = None;
         for lb in left.blobs(g) {

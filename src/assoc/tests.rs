@@ -338,6 +338,36 @@ fn a_hand_hidden_from_one_camera_at_the_start_is_found_in_the_other() {
     );
 }
 
+#[test]
+fn a_hand_lost_for_a_while_is_not_found_beyond_its_arms_reach() {
+    let (mut rig, balls) = started_on_tpose();
+    // The right elbow and hand out of sight for 10 frames: the hand's prediction has
+    // loosened to most of a metre, and it has no neighbour placed in 3D.
+    let hidden = without(&without(&balls, 5), 4);
+    for _ in 0..10 {
+        rig.step(&hidden);
+    }
+    // A ball of its colour 0.65 m in front of where it was: inside that
+    // prediction, but farther from the shoulder than the arm reaches.
+    let mut decoy = hidden.clone();
+    decoy.push((tpose()[5] + DVec3::new(0.0, 0.0, 0.65), BLUE));
+    for f in 0..3 {
+        let v = rig.step(&decoy);
+        assert!(
+            !matches!(v[5].status, Status::Tracked | Status::OneView),
+            "frame {f}: {:?}",
+            v[5]
+        );
+    }
+    // Back where it is, with its elbow: found.
+    let mut v = rig.step(&balls);
+    for _ in 0..2 {
+        v = rig.step(&balls);
+    }
+    assert_eq!(v[5].status, Status::Tracked, "{:?}", v[5]);
+    assert!(v[5].world.unwrap().distance(tpose()[5]) < 0.05);
+}
+
 /// The right hand, seen by the right camera alone, remembered `by` metres farther along
 /// that camera's ray than it is (nearer when negative), at rest.
 fn misplace_right_hand_on_its_ray(rig: &mut Rig, by: f64) {
