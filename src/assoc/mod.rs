@@ -1681,6 +1681,32 @@ fn subset_fits(
         checked += 1;
         cost += r * r;
     }
+    // A hand and its shoulder without the elbow between them are no farther apart than
+    // the arm reaches (both segments and their tolerances, and the points' stereo
+    // uncertainty): a hand tracked on something else of its colour while its elbow is
+    // hidden has no segment of its own to break, and its place was its stereo alone.
+    for (upper, fore) in [(1, 2), (3, 4)] {
+        let (shoulder, elbow, hand) = (SEGMENTS[upper].a, SEGMENTS[upper].b, SEGMENTS[fore].b);
+        if subset & (1 << shoulder) == 0 || subset & (1 << hand) == 0 || subset & (1 << elbow) != 0
+        {
+            continue;
+        }
+        let (Some(a), Some(b)) = (est[shoulder], est[hand]) else {
+            continue;
+        };
+        let (la, lb) = (body.lengths[upper], body.lengths[fore]);
+        if la <= 0.0 || lb <= 0.0 {
+            continue;
+        }
+        let d = b.x - a.x;
+        let len = d.length();
+        let dir = if len > 1e-9 { d / len } else { DVec3::X };
+        let sigma = (a.sigma_along(dir).powi(2) + b.sigma_along(dir).powi(2)).sqrt();
+        let reach = la + lb + body.tolerance(upper) + body.tolerance(fore);
+        if len > reach + STEREO_SIGMAS * sigma {
+            return None;
+        }
+    }
     Some((checked, cost))
 }
 

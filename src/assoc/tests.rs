@@ -368,6 +368,29 @@ fn a_hand_lost_for_a_while_is_not_found_beyond_its_arms_reach() {
     assert!(v[5].world.unwrap().distance(tpose()[5]) < 0.05);
 }
 
+#[test]
+fn a_hand_without_its_elbow_is_not_reported_beyond_its_arms_reach() {
+    let (mut rig, balls) = started_on_tpose();
+    // The right elbow hidden from both cameras; the right hand's ball drifts toward the
+    // cameras, 2 cm a frame (its filter follows it), to 0.6 m in front of the T-pose.
+    let mut v = rig.step(&without(&balls, 4));
+    assert_eq!(v[5].status, Status::Tracked, "{:?}", v[5]);
+    for k in 1..=30 {
+        let mut moved = without(&balls, 4);
+        let hand = moved.iter_mut().find(|b| b.0 == tpose()[5]).unwrap();
+        hand.0 += DVec3::new(0.0, 0.0, 0.02 * k as f64);
+        v = rig.step(&moved);
+        if k <= 5 {
+            // Within reach of the shoulder: reported on its stereo alone.
+            assert_eq!(v[5].status, Status::Tracked, "frame {k}: {:?}", v[5]);
+        }
+    }
+    // 0.83 m from the shoulder, whose arm reaches 0.58 m: not reported, and the shoulder
+    // still is.
+    assert_ne!(v[5].status, Status::Tracked, "{:?}", v[5]);
+    assert_eq!(v[3].status, Status::Tracked, "{:?}", v[3]);
+}
+
 /// The right hand, seen by the right camera alone, remembered `by` metres farther along
 /// that camera's ray than it is (nearer when negative), at rest.
 fn misplace_right_hand_on_its_ray(rig: &mut Rig, by: f64) {
