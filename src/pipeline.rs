@@ -16,6 +16,7 @@ use crate::link::{Bones, PoseFrame};
 use crate::pose::bones::BoneRotations;
 use crate::pose::smooth::OneEuro;
 use crate::pose::{JointAngles, ARM_MARKERS};
+use crate::stereo::range::{RangeFilter, RangeParams};
 use crate::stereo::StereoCalibration;
 use crate::track::{CameraTracker, MarkerState, MarkerView, NoSuchMarker, MAX_MARKERS};
 
@@ -114,6 +115,9 @@ pub struct Pipeline {
     /// Config index of each arm-model marker, in `ARM_MARKERS` order.
     arm: [Option<usize>; 6],
     smoothing: Option<OneEuro>,
+    /// Each marker's range filter: its reported point is the triangulated one with the
+    /// distance from the rig smoothed.
+    ranges: [RangeFilter; MAX_MARKERS],
     out: StereoFrame,
 }
 
@@ -166,6 +170,7 @@ impl Pipeline {
                 .smoothing
                 .enabled
                 .then(|| OneEuro::new(config.smoothing)),
+            ranges: [RangeFilter::default(); MAX_MARKERS],
             out: StereoFrame {
                 meta: FrameMeta::default(),
                 markers: vec![unknown; markers.len()],
@@ -271,7 +276,12 @@ impl Pipeline {
             };
             out.left = mask(&lv[i], v.left);
             out.right = mask(&rv[i], v.right);
-            out.world = v.world;
+            out.world = self.ranges[i].filter(
+                &self.calibration,
+                v.world,
+                meta.t_us,
+                &RangeParams::default(),
+            );
             out.reprojection_px = v.reprojection_px;
             out.status = v.status;
         }

@@ -15,8 +15,12 @@
 //!   linear least squares and checks it by reprojection (see [`triangulate`]); it fails with a
 //!   small `Copy` [`TriangulationError`] the caller matches on (the marker has no 3D this frame).
 //!
+//! - [`range::RangeFilter`] smooths a marker's distance from the rig over the frames (the
+//!   coordinate stereo measures worst) and leaves its direction as triangulated.
+//!
 //! Nothing here allocates; everything is `f64`.
 
+pub mod range;
 pub mod triangulate;
 
 pub use triangulate::{Triangulated, TriangulationError, Uncertainty};
