@@ -1,8 +1,10 @@
 //! Smoothing a marker's distance from the rig, the one coordinate stereo measures poorly.
 //!
-//! Two cameras 0.3 m apart see a point 2.5 m away along rays 7 degrees apart: a pixel of
-//! error across the image moves it a few millimetres sideways but ten times as far in
-//! range (`Uncertainty::depth` against `lateral`). A marker's 3D error is nearly all range.
+//! Two cameras 0.3 m apart see a point 2.5 m away along rays 7 degrees apart: at 320x240
+//! (focal length 300 px) a pixel of noise in each view moves it about 6 mm sideways and 16
+//! times as far in range (`Uncertainty::lateral` and `depth`). A marker's 3D error is
+//! nearly all range: on `dance` 320x240 seed 1 the median error was 0.6-1.4 mm in x and y
+//! and 7.5 mm in z.
 //! [`RangeFilter`] runs a constant-velocity Kalman filter on the point's distance `s` from
 //! the cameras' midpoint and leaves its direction as triangulated:
 //!
