@@ -657,7 +657,7 @@ impl Assoc {
         right: &mut CameraTracker,
         cal: &StereoCalibration,
     ) {
-        let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+        let mid = cal.midpoint();
         for i in 0..self.n {
             for j in 0..self.n {
                 let (wi, wj) = (self.work[i], self.work[j]);
@@ -1220,7 +1220,7 @@ impl Assoc {
         if self.body.is_none() {
             return;
         }
-        let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+        let mid = cal.midpoint();
         for i in 0..self.n {
             for j in 0..self.n {
                 if i == j || !self.in_front(i, j) {
@@ -1351,7 +1351,7 @@ impl Assoc {
         right: &mut CameraTracker,
         cal: &StereoCalibration,
     ) {
-        let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+        let mid = cal.midpoint();
         for i in 0..self.n {
             for j in i + 1..self.n {
                 if self.group[i] != self.group[j] {
@@ -1525,7 +1525,7 @@ impl Assoc {
 
     /// Records which of two near same-colour markers is in front (see `front`).
     fn note_depth_order(&mut self, cal: &StereoCalibration) {
-        let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+        let mid = cal.midpoint();
         for i in 0..self.n {
             for j in 0..self.n {
                 if i == j || self.group[i] != self.group[j] {
@@ -1694,16 +1694,11 @@ fn subset_fits(
         let (Some(a), Some(b)) = (est[shoulder], est[hand]) else {
             continue;
         };
-        let (la, lb) = (body.lengths[upper], body.lengths[fore]);
-        if la <= 0.0 || lb <= 0.0 {
+        if body.lengths[upper] <= 0.0 || body.lengths[fore] <= 0.0 {
             continue;
         }
-        let d = b.x - a.x;
-        let len = d.length();
-        let dir = if len > 1e-9 { d / len } else { DVec3::X };
-        let sigma = (a.sigma_along(dir).powi(2) + b.sigma_along(dir).powi(2)).sqrt();
-        let reach = la + lb + body.tolerance(upper) + body.tolerance(fore);
-        if len > reach + STEREO_SIGMAS * sigma {
+        let (len, sigma) = a.apart(&b);
+        if len > body.reach(upper, fore) + STEREO_SIGMAS * sigma {
             return None;
         }
     }

@@ -774,11 +774,7 @@ impl Assoc {
                     continue;
                 };
                 if let Some(e) = self.accepted_at(far) {
-                    let reach = body.lengths[s1]
-                        + body.lengths[s2]
-                        + body.tolerance(s1)
-                        + body.tolerance(s2);
-                    return Some((e.x, reach));
+                    return Some((e.x, body.reach(s1, s2)));
                 }
             }
         }

@@ -179,6 +179,16 @@ fn without(balls: &[(DVec3, [u8; 3])], m: usize) -> Vec<(DVec3, [u8; 3])> {
         .collect()
 }
 
+/// Marker `m`'s right view is within a pixel of its T-pose ball.
+fn assert_right_view_on_its_ball(rig: &Rig, m: usize) {
+    let seen = rig.right.views()[m].position.unwrap();
+    let truth = rig.cal.right.project(tpose()[m]).unwrap();
+    assert!(
+        (DVec2::new(seen.u(), seen.v()) - truth).length() < 1.0,
+        "{seen:?} against {truth:?}"
+    );
+}
+
 #[test]
 fn starts_at_once_on_a_unique_tpose_and_ignores_a_ball_of_hand_colour() {
     let mut rig = Rig::new();
@@ -330,12 +340,7 @@ fn a_hand_hidden_from_one_camera_at_the_start_is_found_in_the_other() {
     // prediction: with its elbow's segment, that places it on the right camera's ray.
     let v = rig.step_views(&hidden, &balls);
     assert_eq!(v[5].status, Status::OneView, "{:?}", v[5]);
-    let seen = rig.right.views()[5].position.unwrap();
-    let truth = rig.cal.right.project(tpose()[5]).unwrap();
-    assert!(
-        (DVec2::new(seen.u(), seen.v()) - truth).length() < 1.0,
-        "{seen:?} against {truth:?}"
-    );
+    assert_right_view_on_its_ball(&rig, 5);
 }
 
 #[test]
@@ -442,12 +447,7 @@ fn a_hand_seen_by_one_camera_with_its_elbow_is_found_again_in_that_camera() {
     // camera's ray: found in that view the next frame, on its ball.
     let v = rig.step_views(&hidden, &balls);
     assert_eq!(v[5].status, Status::OneView, "{:?}", v[5]);
-    let seen = rig.right.views()[5].position.unwrap();
-    let truth = rig.cal.right.project(tpose()[5]).unwrap();
-    assert!(
-        (DVec2::new(seen.u(), seen.v()) - truth).length() < 1.0,
-        "{seen:?} against {truth:?}"
-    );
+    assert_right_view_on_its_ball(&rig, 5);
 }
 
 #[test]
@@ -466,12 +466,7 @@ fn an_elbow_lost_for_longer_is_found_again_in_one_camera_between_its_neighbours(
     // place it on that camera's ray, 9 frames after it was last placed.
     let v = rig.step_views(&hidden, &balls);
     assert_eq!(v[4].status, Status::OneView, "{:?}", v[4]);
-    let seen = rig.right.views()[4].position.unwrap();
-    let truth = rig.cal.right.project(tpose()[4]).unwrap();
-    assert!(
-        (DVec2::new(seen.u(), seen.v()) - truth).length() < 1.0,
-        "{seen:?} against {truth:?}"
-    );
+    assert_right_view_on_its_ball(&rig, 4);
 }
 
 #[test]
@@ -502,7 +497,7 @@ fn a_view_shown_again_is_found_along_the_ray_its_one_view_left_unsure() {
 fn a_depth_order_needs_the_two_balls_apart_in_both_images() {
     let rig = Rig::new();
     let cal = rig.cal;
-    let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+    let mid = cal.midpoint();
     let a = DVec3::new(0.0, 1.2, 0.3);
     let toward = (mid - a).normalize();
     // Two filters on one ball: points 6 cm apart, along the view (their disparities
@@ -575,7 +570,7 @@ fn hands_parted(left_hand_at: DVec3, right_hand_at: DVec3) -> Rig {
 /// cameras' midpoint (a second ball along it is in front of the first).
 fn in_front_of_the_chest() -> (DVec3, DVec3) {
     let cal = rig();
-    let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+    let mid = cal.midpoint();
     let far = DVec3::new(0.0, 1.3, 0.2);
     (far, (mid - far).normalize())
 }

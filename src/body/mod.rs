@@ -177,11 +177,14 @@ impl BodyModel {
     /// consistent. `allowed` is [`BodyModel::tolerance`] plus [`STEREO_SIGMAS`] σ of the length from the two
     /// points' stereo uncertainty.
     pub fn residual(&self, s: usize, a: &PointEstimate, b: &PointEstimate) -> f64 {
-        let d = b.x - a.x;
-        let len = d.length();
-        let dir = if len > 1e-9 { d / len } else { DVec3::X };
-        let sigma = (a.sigma_along(dir).powi(2) + b.sigma_along(dir).powi(2)).sqrt();
+        let (len, sigma) = a.apart(b);
         (len - self.lengths[s]) / (self.tolerance(s) + STEREO_SIGMAS * sigma)
+    }
+
+    /// How far apart two markers joined by segments `s1` and `s2` through a third may be:
+    /// both lengths and both tolerances.
+    pub fn reach(&self, s1: usize, s2: usize) -> f64 {
+        self.lengths[s1] + self.lengths[s2] + self.tolerance(s1) + self.tolerance(s2)
     }
 }
 
@@ -237,6 +240,16 @@ impl PointEstimate {
         let c = d.dot(self.view);
         let c2 = (c * c).min(1.0);
         (self.sigma_lateral.powi(2) * (1.0 - c2) + self.sigma_depth.powi(2) * c2).sqrt()
+    }
+
+    /// The distance to `other` and one σ of it (both points' σ along the line between
+    /// them).
+    pub fn apart(&self, other: &PointEstimate) -> (f64, f64) {
+        let d = other.x - self.x;
+        let len = d.length();
+        let dir = if len > 1e-9 { d / len } else { DVec3::X };
+        let sigma = (self.sigma_along(dir).powi(2) + other.sigma_along(dir).powi(2)).sqrt();
+        (len, sigma)
     }
 }
 

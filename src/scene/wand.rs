@@ -492,7 +492,7 @@ impl WandRenderer {
             marker_radius: MARKER_RADIUS,
         };
         let view = |cam| View::new(cam, spec.width, spec.height, blur, &setting);
-        let centres = (calibration.left.centre() + calibration.right.centre()) * 0.5;
+        let centres = calibration.midpoint();
         let nowhere = centres + (centres - spec.rig.look_at) * 10.0;
         let mut colors = [[128.0f32; 3]; 6];
         colors[0] = LOWER_COLOR.map(f32::from);

@@ -77,7 +77,7 @@ impl RangeFilter {
             self.state = None;
             return None;
         };
-        let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+        let mid = cal.midpoint();
         let z = (x - mid).length();
         if !z.is_finite() || z < 1e-6 {
             self.state = None;
@@ -127,7 +127,7 @@ mod tests {
 
     /// `x` moved `by` metres along its direction from the rig's midpoint.
     fn along(cal: &StereoCalibration, x: DVec3, by: f64) -> DVec3 {
-        let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+        let mid = cal.midpoint();
         x + (x - mid).normalize() * by
     }
 
@@ -149,7 +149,7 @@ mod tests {
                 out += y.distance(truth);
             }
             // Only the range changes.
-            let mid = (cal.left.centre() + cal.right.centre()) / 2.0;
+            let mid = cal.midpoint();
             let (a, b) = ((x - mid).normalize(), (y - mid).normalize());
             assert!(a.distance(b) < 1e-12, "{a} {b}");
         }

@@ -159,6 +159,12 @@ pub struct Uncertainty {
 }
 
 impl StereoCalibration {
+    /// The midpoint of the two camera centres: where a point's range and viewing direction
+    /// are measured from.
+    pub fn midpoint(&self) -> DVec3 {
+        (self.left.centre() + self.right.centre()) / 2.0
+    }
+
     /// How uncertain a point triangulated at `point` is when each centroid has `sigma_px`
     /// of noise: each view's angular error `σ / f` times its distance gives a lateral error
     /// `σ_k`; across the viewing direction the two average, along it they are divided by
@@ -174,7 +180,7 @@ impl StereoCalibration {
         let half_sin = ((1.0 - cos) / 2.0).max(1e-8).sqrt();
         let half_cos = ((1.0 + cos) / 2.0).max(1e-8).sqrt();
         let pooled = (sl * sl + sr * sr).sqrt();
-        let mid = (cl + cr) / 2.0;
+        let mid = self.midpoint();
         Uncertainty {
             view: (point - mid).normalize_or(DVec3::Z),
             lateral: pooled / 2.0 / half_cos,
