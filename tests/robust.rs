@@ -144,6 +144,8 @@ struct Targets {
     angle_deg: f64,
     /// Mean frames to be reported again once visible.
     back_mean: f64,
+    /// Most frames to be reported again once visible (the target: within 3).
+    back_max: u32,
     /// Identity swaps (the target is none).
     swaps: u32,
     /// Longest run of frames reported more than `wrong_px` from the truth (the target:
@@ -157,6 +159,7 @@ const TARGETS: Targets = Targets {
     median_mm: 8.0,
     angle_deg: 3.0,
     back_mean: 3.0,
+    back_max: 3,
     swaps: 0,
     wrong_run: 2,
 };
@@ -176,6 +179,7 @@ fn assert_targets(s: &Score, width: u32, t: &Targets) {
     assert!(a.error_3d_mm.median <= t.median_mm, "3D median: {what}");
     assert!(s.angle_deg.median <= t.angle_deg, "angle median: {what}");
     assert!(a.reacquisition.mean <= t.back_mean, "back: {what}");
+    assert!(a.reacquisition.max <= t.back_max, "back at last: {what}");
     assert_eq!(a.reacquisition.never, 0, "never back: {what}");
 }
 
@@ -227,9 +231,11 @@ fn room_320() {
     );
 }
 
-/// Measured: lost 0.91 % (1.13 % before a filter holding half of the ball in front of its
-/// own was dropped: the hands hide each other over the head and one is honestly unknown
-/// while it is), 0 swaps, longest wrong run 1 frame, 3D median 7.8 mm.
+/// Measured: lost 0.50 % (0.82 % and back within 4 frames before a region two same-colour
+/// balls make was split between them; 1.13 % before a filter holding half of the ball in
+/// front of its own was dropped: the hands hide each other over the head and one is
+/// honestly unknown while it is), 0 swaps, longest wrong run 1 frame, back within 3
+/// frames, 3D median 7.6 mm.
 #[test]
 fn crossing_320() {
     let (ours, _) = measure(&small("crossing"));
@@ -246,8 +252,8 @@ fn crossing_320() {
 
 /// `crossing_320` with the prediction noise scaled to the ball's image size
 /// (`noise_radius_px = 7`, as the 320x240 board configs set it): the plain targets hold.
-/// Measured: lost 0.95 %, 0 swaps, longest wrong run 1 frame, 3D median 7.6 mm, back after
-/// 1.6 frames on average (unscaled: 0.91 %, 7.8 mm, 1.3).
+/// Measured: lost 0.54 %, 0 swaps, longest wrong run 0 frames, 3D median 7.5 mm, back within
+/// 3 frames, after 0.9 on average (before the splits: 0.66 %, within 4, 1.1).
 #[test]
 fn crossing_320_noise_scaled() {
     let spec = small("crossing");
@@ -261,10 +267,12 @@ fn crossing_320_noise_scaled() {
 /// The long preset at 320x240, the tracker only (the peer's run of it is `dance_320_peer`
 /// and `dance_640`): about 4 s of the default suite natively, minutes under qemu, so the
 /// emulated runs skip it (`common::skip_when_emulated`).
-/// Measured: lost 0.46 % (0.59 % before a prediction from one view's ray was loose along
+/// Measured: lost 0.18 %, back within 2 frames (0.50 %, within 9, before a region two
+/// same-colour balls make was split between them: the right hand half behind the left one
+/// over the head; 0.59 % before a prediction from one view's ray was loose along
 /// it; 0.98 % before a hand seen by one camera, its elbow by one too, could be found again
 /// through its shoulder; 1.45 % before a marker seen by one camera, and a hand whose elbow
-/// is, could be recovered), 0 swaps, longest wrong run 1 frame, 3D median 8.1 mm.
+/// is, could be recovered), 0 swaps, longest wrong run 1 frame, 3D median 7.7 mm.
 #[test]
 fn dance_320() {
     if common::skip_when_emulated(
@@ -289,8 +297,10 @@ fn dance_320() {
 /// Another seed of the long preset at 320x240 (other noise, blur and drift draws): where
 /// the hands cross in front of the chest the one behind kept the front ball, and the
 /// front one, lost, had to wait for it (before the depth order of the meeting was kept:
-/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 0.55 % (0.48 % before a
-/// prediction from one view's ray was loose along it), 0 swaps, longest wrong run 1 frame.
+/// 3.1 % lost, 8 swaps, a 23-frame wrong run). Measured: lost 0.36 % (0.39 % before a
+/// region two same-colour balls make was split between them), 0 swaps, longest wrong run 1 frame. Not met:
+/// back within 3 frames; the right hand passing in front of the room's ball of its
+/// colour (frames 522-529) is found again in the right view after 7 (8 before the split).
 #[test]
 #[ignore]
 fn dance_320_seed_2() {
@@ -301,6 +311,8 @@ fn dance_320_seed_2() {
         &Targets {
             lost_percent: 1.5,
             median_mm: 10.0,
+            // Not met: see the doc comment.
+            back_max: 8,
             ..TARGETS
         },
     );
@@ -320,7 +332,8 @@ fn room_640() {
     assert_targets(&ours, 640, &TARGETS);
 }
 
-/// Measured: lost 0.54 %, 0 swaps, longest wrong run 1 frame (before same-colour markers
+/// Measured: lost 0.35 %, back within 3 frames (0.41 %, within 4, before the region
+/// splits), 0 swaps, longest wrong run 1 frame (before same-colour markers
 /// that parted were re-assigned jointly: 1.17 %, 1 swap, a 2-frame run; with a filter's
 /// particles kept on its refined centre beside a hidden sibling but no check for a filter
 /// on half of the ball in front of its own: 1 swap, a 4-frame run).
@@ -331,10 +344,10 @@ fn crossing_640() {
     assert_targets(&ours, 640, &TARGETS);
 }
 
-/// Measured: lost 0.41 % (0.48 % before a prediction from one view's ray was loose along
-/// it, 0.39 % before a hand seen by one camera, its elbow by one too, could be found again
-/// through its shoulder), 0 swaps, longest wrong run 1 frame, back within 3 frames (8
-/// before), 3D median 3.1 mm, angle median 0.87 deg.
+/// Measured: lost 0.28 % (0.36 % before the region splits, 0.48 % before a prediction
+/// from one view's ray was loose along it, 0.39 % before a hand seen by one camera, its
+/// elbow by one too, could be found again through its shoulder), 0 swaps, longest wrong
+/// run 1 frame, back within 3 frames, 3D median 2.8 mm, angle median 0.82 deg.
 #[test]
 #[ignore]
 fn dance_640() {

@@ -286,6 +286,13 @@ const SHARED_SHRINK: f64 = 0.85;
 /// ...and are this many front-ball radii apart at most.
 const SHARED_REACH: f64 = 1.25;
 
+/// A covered view ([`Assoc::check_hidden`]) keeps its filter while it holds at least this
+/// share of its ball's image radius; below it the view is dropped, and recovery finds the
+/// ball again by its region's split as it comes out. Measured over the 150 shared sweep
+/// runs with the splits: keeping every covered filter had 2 swaps and a worst
+/// re-acquisition of 13 frames, this 0 and 9.
+const COVERED_KEEP: f64 = 0.75;
+
 /// Two same-colour markers this near (metres) have their depth order noted.
 const NEAR_M: f64 = 0.3;
 /// A depth order is used for this many frames after it was last seen.
@@ -1389,7 +1396,8 @@ impl Assoc {
     /// when only the sibling passed this frame's checks. Or, behind it by the depth order,
     /// when the two filters share the sibling's ball ([`shares_one_ball`]): its own ball
     /// went wholly behind it, and its filter stayed on the half of the front ball on its
-    /// side.
+    /// side. A view on the sibling's whole ball but apart from its view (covered) keeps its
+    /// filter, unreported, while it holds [`COVERED_KEEP`] of its ball's radius.
     fn check_hidden(
         &mut self,
         left: &mut CameraTracker,
@@ -1437,6 +1445,11 @@ impl Assoc {
                     let under = d < 0.75 * r || shared;
                     // On the sibling's whole ball, where the depth order is known.
                     let covered = !under && behind && d < front_r;
+                    // A sliver too small to follow: the ball is (nearly) wholly behind,
+                    // and a filter kept on it would take the front ball as it passes
+                    // over (`dance` 320x240, +0, frames 341-344); recovery finds the
+                    // ball again as it comes out, by its region's split.
+                    let sliver = covered && held(i) < COVERED_KEEP * own_r;
                     if (under && (far || outranked)) || covered {
                         let other = side.other().index();
                         let w = &mut self.work[i];
@@ -1444,7 +1457,7 @@ impl Assoc {
                         w.one_view_ok[other] |= w.accepted && w.live[other];
                         w.accepted = false;
                         w.reason = Some(Reason::Hidden);
-                        if covered {
+                        if covered && !sliver {
                             // Not reported, but its filter follows the sliver it has, so
                             // that it is there when the ball comes out from behind.
                             w.covered[side.index()] = true;

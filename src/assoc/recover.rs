@@ -64,6 +64,12 @@ const SINGLE_AGE_BETWEEN_FRAMES: u64 = super::PREDICT_FRAMES;
 /// hand's track, dragged with its filter, making up the difference.
 const EXCHANGE_GAIN: f64 = 0.5;
 
+/// Most split candidates per view for one lost marker.
+const MAX_SPLITS: usize = 2;
+
+/// Split candidates of one lost marker, per view.
+pub(super) type Splits = [HVec<Blob, MAX_SPLITS>; 2];
+
 /// Samples of a ray for its window in the other view ([`Assoc::ray_window`]).
 const RAY_SAMPLES: usize = 96;
 
@@ -350,18 +356,24 @@ impl Assoc {
                     continue;
                 }
                 let lost_both = !(live[0] || live[1]);
+                let mut splits: Splits = Default::default();
+                for (k, (t, f)) in [(&*left, lf), (&*right, rf)].into_iter().enumerate() {
+                    if let (false, true, Some(f)) = (live[k], scanned[k], f) {
+                        splits[k] = self.splits(i, [Side::Left, Side::Right][k], t, f, cal);
+                    }
+                }
                 let found = if live[0] || live[1] {
                     let anchor = if live[0] { Side::Left } else { Side::Right };
                     let lost = anchor.other();
                     if !scanned[lost.index()] || !self.work[i].one_view_ok[anchor.index()] {
                         continue;
                     }
-                    self.recover_view(i, anchor, left, right, cal)
+                    self.recover_view(i, anchor, left, right, cal, &splits[lost.index()])
                 } else {
                     if !(scanned[0] && scanned[1]) {
                         continue;
                     }
-                    self.recover_pair(i, left, right, cal)
+                    self.recover_pair(i, left, right, cal, &splits)
                 };
                 // Over a free pair that fits `i` too, the exchange is taken only when the
                 // two met lately (the sibling's filter may hold either ball), it explains
@@ -401,12 +413,14 @@ impl Assoc {
                     let [bl, br] = x.blobs;
                     self.take(i, Some(bl), Some(br), &x.pairing, left, right, lf, rf, cal);
                 } else if let Some((lb, rb, pairing)) = found {
-                    // A sibling whose view sat on the ball taken is behind it.
+                    // A sibling whose view sat on the ball taken is behind it (not where the
+                    // ball taken is the other one of a region split with it).
                     for (b, side) in [(lb, Side::Left), (rb, Side::Right)] {
                         let t = match side {
                             Side::Left => &*left,
                             Side::Right => &*right,
                         };
+                        let b = b.filter(|b| !splits[side.index()].contains(b));
                         if let Some(j) = b.and_then(|b| self.claimant(i, side, t, &b)) {
                             self.hide(j, left, right);
                         }
@@ -781,6 +795,77 @@ impl Assoc {
         None
     }
 
+    /// Where lost marker `i` may be inside a region that a live same-colour sibling holds
+    /// in `side`. Two balls whose images touch (two hands crossing, one partly behind the
+    /// other) make one region, and the sibling's filter holds it whole; a recovery by
+    /// regions could take the lost one only once the two part (`crossing` 640x480, +0,
+    /// frames 230-233: the rear hand, 60 % to wholly seen again, waited 4 frames while
+    /// the front hand's filter spread over both balls). A region split between the
+    /// sibling's ball and another ([`CameraTracker::split_region`]) into parts of two
+    /// balls, not halves of one ([`Split::two_balls`](crate::track::Split::two_balls)), the sibling's view clearly on its
+    /// own part ([`Split::clear_for`](crate::track::Split::clear_for)), gives a candidate: the other one's centre, as a region of
+    /// `i`'s image size, is a candidate checked like any region (pairing, size, segments,
+    /// motion). Regions larger than both balls together twice over (a cushion) are not
+    /// split.
+    pub(super) fn splits<T: AsRef<[u8]>>(
+        &self,
+        i: usize,
+        side: Side,
+        t: &CameraTracker,
+        f: &YuyvFrame<T>,
+        cal: &StereoCalibration,
+    ) -> HVec<Blob, MAX_SPLITS> {
+        let mut out = HVec::new();
+        let Some(g) = t.group_of(i) else {
+            return out;
+        };
+        let cam = camera(cal, side);
+        let radius = |k: usize, x: Option<DVec3>| {
+            x.and_then(|x| self.image_radius_px(k, cam, x))
+                .unwrap_or(t.views()[k].radius.to_num::<f64>())
+        };
+        let disk = |r: f64| std::f64::consts::PI * r * r;
+        let own_r = radius(i, self.memory[i].world);
+        if own_r < 1.0 {
+            return out;
+        }
+        for j in 0..self.n {
+            if j == i || self.group[j] != self.group[i] || !self.work[j].live[side.index()] {
+                continue;
+            }
+            let Some(p) = t.views()[j].position else {
+                continue;
+            };
+            let Some(b) = t.blobs(g).iter().find(|b| b.contains(p, 2)) else {
+                continue;
+            };
+            let held_r = radius(j, self.depth_point(j));
+            let area = f64::from(b.area);
+            let both = disk(held_r) + disk(own_r);
+            if area < disk(held_r.max(own_r)) || area > 2.0 * both {
+                continue;
+            }
+            let Some(s) = t.split_region(f, g, b, p) else {
+                continue;
+            };
+            if !s.two_balls() || !s.clear_for(p) {
+                continue;
+            }
+            let r = own_r.round() as i32;
+            let (x, y) = (floor_px(s.far.x), floor_px(s.far.y));
+            let _ = out.push(Blob {
+                area: disk(own_r).round() as u32,
+                cx: s.far.x,
+                cy: s.far.y,
+                min_x: x - r,
+                min_y: y - r,
+                max_x: x + r,
+                max_y: y + r,
+            });
+        }
+        out
+    }
+
     /// Whether region `b` of group `g` in `side` holds another live marker's view.
     pub(super) fn claimed(&self, i: usize, side: Side, t: &CameraTracker, b: &Blob) -> bool {
         self.claimant(i, side, t, b).is_some()
@@ -922,6 +1007,7 @@ impl Assoc {
         left: &CameraTracker,
         right: &CameraTracker,
         cal: &StereoCalibration,
+        splits: &[Blob],
     ) -> Option<(Option<Blob>, Option<Blob>, Pairing)> {
         let g = left.group_of(i)?;
         let (ta, tl) = match anchor {
@@ -932,11 +1018,13 @@ impl Assoc {
         // The anchor's view as a region of its own radius at its centre.
         let a = super::parted::view_blob(ta, i)?;
         let mut best: Option<(f64, Blob, Pairing)> = None;
-        for b in tl.blobs(g) {
+        for (b, split) in candidates(tl, g, splits) {
             // A region a sibling holds, on the rules of the pair recovery (`may_take`,
-            // `one_ball_if_held`).
-            let holder = self.claimant(i, anchor.other(), tl, b);
-            if !b.is_marker_like() || !self.may_take(i, holder) {
+            // `one_ball_if_held`); a split one is the sibling's other ball.
+            let holder = (!split)
+                .then(|| self.claimant(i, anchor.other(), tl, b))
+                .flatten();
+            if !(split || b.is_marker_like()) || !self.may_take(i, holder) {
                 continue;
             }
             let pairing = match anchor {
@@ -1033,6 +1121,7 @@ impl Assoc {
         left: &CameraTracker,
         right: &CameraTracker,
         cal: &StereoCalibration,
+        splits: &Splits,
     ) -> Option<(Option<Blob>, Option<Blob>, Pairing)> {
         let g = left.group_of(i)?;
         if g >= MAX_GROUPS_PER_SCAN {
@@ -1058,14 +1147,18 @@ impl Assoc {
             };
         }
         let mut best: Option<(f64, Blob, Blob, Pairing)> = None;
-        for lb in left.blobs(g) {
-            let lj = self.claimant(i, Side::Left, left, lb);
-            if !lb.is_marker_like() || !self.may_take(i, lj) {
+        for (lb, lsplit) in candidates(left, g, &splits[0]) {
+            let lj = (!lsplit)
+                .then(|| self.claimant(i, Side::Left, left, lb))
+                .flatten();
+            if !(lsplit || lb.is_marker_like()) || !self.may_take(i, lj) {
                 continue;
             }
-            for rb in right.blobs(g) {
-                let rj = self.claimant(i, Side::Right, right, rb);
-                if !rb.is_marker_like() || !self.may_take(i, rj) {
+            for (rb, rsplit) in candidates(right, g, &splits[1]) {
+                let rj = (!rsplit)
+                    .then(|| self.claimant(i, Side::Right, right, rb))
+                    .flatten();
+                if !(rsplit || rb.is_marker_like()) || !self.may_take(i, rj) {
                     continue;
                 }
                 let Some(p) = self.pair(cal, lb, rb) else {
@@ -1131,6 +1224,17 @@ impl Assoc {
         }
         None
     }
+}
+
+/// Group `g`'s regions in `t` and then `splits`, the splits of regions its siblings hold
+/// ([`Assoc::splits`]), each with whether it is one.
+fn candidates<'a>(
+    t: &'a CameraTracker,
+    g: usize,
+    splits: &'a [Blob],
+) -> impl Iterator<Item = (&'a Blob, bool)> + 'a {
+    let regions = t.blobs(g).iter().map(|b| (b, false));
+    regions.chain(splits.iter().map(|b| (b, true)))
 }
 
 /// `Σ (residual / tol)²` of a point against the shells and the prediction, each `tol`

@@ -1186,7 +1186,7 @@ fn a_view_found_on_the_epipolar_line_may_be_on_a_ball_an_unaccepted_sibling_hold
     a.work[5].live = [true, false];
     a.work[5].respawned = false;
     let found = |a: &Assoc| {
-        a.recover_view(2, Side::Right, &rig.left, &rig.right, &rig.cal)
+        a.recover_view(2, Side::Right, &rig.left, &rig.right, &rig.cal, &[])
             .and_then(|(l, _, _)| l)
     };
     // The right hand seen by that view alone, not accepted: the ball is the left hand's.

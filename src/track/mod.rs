@@ -31,6 +31,8 @@ pub mod params;
 pub mod region;
 mod search;
 
+pub use search::Split;
+
 use std::sync::Arc;
 
 use heapless::Vec as HVec;
@@ -1186,5 +1188,56 @@ mod tests {
         println!("set_color: {ms_each:.2} ms each (4 groups: a region-table rebuild)");
         assert_eq!(t.group_count(), 4);
         assert!(ms_each < 500.0, "{ms_each} ms");
+    }
+
+    #[test]
+    fn a_region_of_two_touching_balls_splits_into_the_two() {
+        // The rear ball 60 % seen beside the front one (its centre one radius away,
+        // drawn first): one region of the colour.
+        let ms = [marker("l_hand", RED), marker("r_hand", RED)];
+        let mut t = CameraTracker::new(&ms, 128, 96, 3, 0);
+        let (front, rear, r) = ((64.0, 48.0), (57.0, 50.0), 7.0);
+        let buf = frame(
+            128,
+            96,
+            &[(rear.0, rear.1, r, RED), (front.0, front.1, r, RED)],
+        );
+        let f = YuyvFrame::new_checked(&buf[..], 128, 96).unwrap();
+        t.scan(&f, 1, None);
+        let blob = t.blobs(0)[0];
+        assert_eq!(t.blobs(0).len(), 1, "{:?}", t.blobs(0));
+        // The front ball's filter a pixel and a half toward the rear one.
+        let holder = Point::from_f64(62.5, 48.5);
+        let s = t.split_region(&f, 0, &blob, holder).unwrap();
+        let off = |p: Point, (x, y): (f64, f64)| ((p.u() - x).powi(2) + (p.v() - y).powi(2)).sqrt();
+        // Each centroid a few tenths of a radius outward of its ball's centre.
+        assert!(off(s.near, front) < 0.3 * r, "{s:?}");
+        assert!(off(s.far, rear) < 0.3 * r, "{s:?}");
+        assert!(s.near.u() > front.0 && s.far.u() < rear.0, "{s:?}");
+        // Every pixel of the region in one or the other: the front disk and 60 % of
+        // the rear one, less than two disks.
+        let disk = std::f64::consts::PI * r * r;
+        let total = f64::from(s.near_px + s.far_px);
+        assert!(
+            (1.45 * disk..1.75 * disk).contains(&total),
+            "{total} px: {s:?}"
+        );
+        assert!(s.near_px > s.far_px, "{s:?}");
+        assert!(s.two_balls() && s.clear_for(holder), "{s:?}");
+        // A view between the two balls: which part is whose is not clear.
+        assert!(!s.clear_for(Point::from_f64(61.0, 49.0)), "{s:?}");
+        // One ball, held by a filter on its left half (a sibling's on the right half): two
+        // halves of one ball, not two balls.
+        let one = frame(128, 96, &[(front.0, front.1, r, RED)]);
+        let f1 = YuyvFrame::new_checked(&one[..], 128, 96).unwrap();
+        t.scan(&f1, 1, None);
+        let ball = t.blobs(0)[0];
+        let half = Point::from_f64(front.0 - 3.0, front.1);
+        let s1 = t.split_region(&f1, 0, &ball, half).unwrap();
+        assert!(!s1.two_balls(), "{s1:?}");
+        // No pixel of the colour in the box: nothing to split.
+        let grey = frame(128, 96, &[]);
+        let g = YuyvFrame::new_checked(&grey[..], 128, 96).unwrap();
+        assert_eq!(t.split_region(&g, 0, &blob, holder), None);
     }
 }

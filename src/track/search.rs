@@ -336,3 +336,172 @@ impl CameraTracker {
         self.markers.len()
     }
 }
+
+/// One region of a colour split between two balls ([`CameraTracker::split_region`]):
+/// each ball's pixels (the nearer centre's), their centroid, and their spread across the
+/// line between the two centroids (standard deviation, pixels: half the radius of a disk,
+/// whole or cut along that line).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Split {
+    /// The ball whose view was given (the region's holder).
+    pub near: Point,
+    pub near_px: u32,
+    pub near_across_px: f64,
+    /// The other ball.
+    pub far: Point,
+    pub far_px: u32,
+    pub far_across_px: f64,
+}
+
+/// A split's two parts are two balls when their centroids are at least this many radii
+/// apart, the radius measured on the parts themselves (twice their spread across the line
+/// between the centroids: [`Split::two_balls`]). Split at the bisector, two overlapping
+/// disks of one size give each its disk cut at half the distance `D` of their centres:
+/// the centroids are `D` + 2 × 0.17 radii apart at `D` = 1 (the rear ball 61 % seen),
+/// 0.8 + 2 × 0.22 = 1.24 at `D` = 0.8 (51 %), 1.09 at `D` = 0.5 (31 %); one ball halved
+/// gives 0.85. Scale-free: blur and a stale size move both alike (in `dance` 320x240, +3,
+/// frame 245, the rear hand wholly behind the front one and its filter on half of it, the
+/// region's 60 px² were 1.5 times the disk of the ball's measured size).
+const TWO_BALLS_APART: f64 = 1.15;
+
+/// A split is clear for a view at most this share of its distance to the other part's
+/// centroid from its own ([`Split::clear_for`]). As two hands part, the front hand's filter
+/// spreads over both balls and sits between them, and which part is whose is not clear
+/// (in `crossing` 320x240, +0, frame 96, such a split gave the emerging rear hand the
+/// front one's ball, and the two were reported exchanged).
+const CLEAR_SHARE: f64 = 0.5;
+
+impl Split {
+    /// Whether the two parts are two balls, not halves of one: their centroids at least
+    /// 1.15 radii apart, the radius measured on the parts (the sum of their spreads).
+    pub fn two_balls(&self) -> bool {
+        let radius = self.near_across_px + self.far_across_px;
+        distance(self.near, self.far) >= TWO_BALLS_APART * radius
+    }
+
+    /// Whether `view` (the holder's) is clearly on the near part: at most half as far
+    /// from its centroid as from the far one's.
+    pub fn clear_for(&self, view: Point) -> bool {
+        distance(view, self.near) <= CLEAR_SHARE * distance(view, self.far)
+    }
+}
+
+fn distance(a: Point, b: Point) -> f64 {
+    (a.u() - b.u()).hypot(a.v() - b.v())
+}
+
+/// Rounds of [`CameraTracker::split_region`]'s two-means: from the holder and the
+/// region's pixel farthest from it, the centres settle in two or three.
+const SPLIT_ROUNDS: usize = 4;
+
+impl CameraTracker {
+    /// Splits region `blob` of group `g` between two balls: the one at `holder` (a
+    /// marker's view in it) and another, by two-means over the region's pixels in this
+    /// frame (each pixel to the nearer centre, each centre to its pixels' centroid),
+    /// started from `holder` and the pixel farthest from it. Where one ball is partly
+    /// behind the other, the front ball keeps its disk minus the half of the overlap on
+    /// the far side and the other gets the rest: each centroid a few tenths of a radius
+    /// outward of its centre. `None` if the region has no pixel of the colour.
+    ///
+    /// Cost: one table look-up per pixel of the region's box per round, plus one.
+    pub fn split_region<T: AsRef<[u8]>>(
+        &self,
+        frame: &YuyvFrame<T>,
+        g: usize,
+        blob: &Blob,
+        holder: Point,
+    ) -> Option<Split> {
+        if g >= self.groups.len() || g >= 16 {
+            return None;
+        }
+        let bit = 1u16 << g;
+        let (w, h) = (frame.width() as i32, frame.height() as i32);
+        let (x0, y0) = ((blob.min_x - 1).max(0), (blob.min_y - 1).max(0));
+        let (x1, y1) = ((blob.max_x + 1).min(w - 1), (blob.max_y + 1).min(h - 1));
+        if x0 > x1 || y0 > y1 {
+            return None;
+        }
+        let table = &*self.table;
+        let member = |row: &[u8], x: i32| {
+            let pair = ((x & !1) * 2) as usize;
+            row.get(pair..pair + 4)
+                .is_some_and(|p| table.lookup(p[((x & 1) * 2) as usize], p[1], p[3]) & bit != 0)
+        };
+        // Centres in Q8 bits; pixel centres at integer coordinates.
+        let (hx, hy) = (i64::from(holder.x.to_bits()), i64::from(holder.y.to_bits()));
+        let mut far: Option<(i64, i64, i64)> = None;
+        for y in y0..=y1 {
+            let row = frame.row(y as u32);
+            for x in x0..=x1 {
+                if member(row, x) {
+                    let (px, py) = (i64::from(x) << 8, i64::from(y) << 8);
+                    let d2 = (px - hx).pow(2) + (py - hy).pow(2);
+                    if far.is_none_or(|(d, _, _)| d2 > d) {
+                        far = Some((d2, px, py));
+                    }
+                }
+            }
+        }
+        let (_, fx, fy) = far?;
+        let mut centres = [(hx, hy), (fx, fy)];
+        let mut counts = [0u32; 2];
+        // Per part: Σx, Σy, Σx², Σy², Σxy of the last round (Q8 bits, and their squares).
+        let mut sums = [[0i64; 5]; 2];
+        for _ in 0..SPLIT_ROUNDS {
+            sums = [[0; 5]; 2];
+            counts = [0; 2];
+            for y in y0..=y1 {
+                let row = frame.row(y as u32);
+                for x in x0..=x1 {
+                    if !member(row, x) {
+                        continue;
+                    }
+                    let (px, py) = (i64::from(x) << 8, i64::from(y) << 8);
+                    let d = |(cx, cy): (i64, i64)| (px - cx).pow(2) + (py - cy).pow(2);
+                    let k = usize::from(d(centres[1]) < d(centres[0]));
+                    let (qx, qy) = (px >> 8, py >> 8);
+                    let s = &mut sums[k];
+                    s[0] += px;
+                    s[1] += py;
+                    s[2] += qx * qx;
+                    s[3] += qy * qy;
+                    s[4] += qx * qy;
+                    counts[k] += 1;
+                }
+            }
+            for k in 0..2 {
+                if counts[k] > 0 {
+                    let n = i64::from(counts[k]);
+                    centres[k] = (sums[k][0] / n, sums[k][1] / n);
+                }
+            }
+        }
+        // Spread across the line between the centres, from each part's covariance.
+        let (ax, ay) = (
+            (centres[1].0 - centres[0].0) as f64,
+            (centres[1].1 - centres[0].1) as f64,
+        );
+        let norm = ax.hypot(ay).max(1.0);
+        let (ux, uy) = (-ay / norm, ax / norm);
+        let across = |k: usize| {
+            let n = f64::from(counts[k].max(1));
+            let s = sums[k];
+            let (mx, my) = (s[0] as f64 / 256.0 / n, s[1] as f64 / 256.0 / n);
+            let sxx = s[2] as f64 / n - mx * mx;
+            let syy = s[3] as f64 / n - my * my;
+            let sxy = s[4] as f64 / n - mx * my;
+            (ux * ux * sxx + 2.0 * ux * uy * sxy + uy * uy * syy)
+                .max(0.0)
+                .sqrt()
+        };
+        let point = |(x, y): (i64, i64)| Point::from_bits(x as i32, y as i32);
+        Some(Split {
+            near: point(centres[0]),
+            near_px: counts[0],
+            near_across_px: across(0),
+            far: point(centres[1]),
+            far_px: counts[1],
+            far_across_px: across(1),
+        })
+    }
+}
