@@ -40,7 +40,9 @@
 //!    met lately (a marker lost where a sibling's view is has met it) and the exchange
 //!    explains both clearly better, or better and their segments clearly. A ball held by
 //!    a sibling this frame's checks did not accept is free to take (one a recovery placed
-//!    this frame is not taken again). Two same-colour markers
+//!    this frame is not taken again). A region a sibling holds that is the images of two
+//!    balls (a hand partly behind the other) is split between them, and the part that is
+//!    not the sibling's is a candidate too. Two same-colour markers
 //!    whose views touched lately are given their two balls both ways, scored by their
 //!    segments alone, and exchange them when only the crossed way fits (`parted`: the
 //!    filters' own tracks carry no identity after the meeting). A marker one camera cannot
@@ -54,7 +56,8 @@
 //!
 //! Cost: a few triangulations and a 64-subset search per frame while everything is
 //! tracked (microseconds); a recovery adds a windowed region scan and pairings of its
-//! regions; a T-pose search attempt scans both views whole. Storage is fixed-size and
+//! regions (and, beside a sibling, a few passes over the pixels of the region it holds);
+//! a T-pose search attempt scans both views whole. Storage is fixed-size and
 //! allocated with the stage; nothing allocates per frame.
 
 mod parted;

@@ -386,8 +386,11 @@ impl Split {
     }
 }
 
+/// Euclidean distance in pixels, by `sqrt` (correctly rounded everywhere, unlike `hypot`:
+/// a split's decisions are the same bit for bit on every CPU).
 fn distance(a: Point, b: Point) -> f64 {
-    (a.u() - b.u()).hypot(a.v() - b.v())
+    let (dx, dy) = (a.u() - b.u(), a.v() - b.v());
+    (dx * dx + dy * dy).sqrt()
 }
 
 /// Rounds of [`CameraTracker::split_region`]'s two-means: from the holder and the
@@ -481,7 +484,7 @@ impl CameraTracker {
             (centres[1].0 - centres[0].0) as f64,
             (centres[1].1 - centres[0].1) as f64,
         );
-        let norm = ax.hypot(ay).max(1.0);
+        let norm = (ax * ax + ay * ay).sqrt().max(1.0);
         let (ux, uy) = (-ay / norm, ax / norm);
         let across = |k: usize| {
             let n = f64::from(counts[k].max(1));
