@@ -179,7 +179,7 @@ fn assert_targets(s: &Score, width: u32, t: &Targets) {
     assert!(a.error_3d_mm.median <= t.median_mm, "3D median: {what}");
     assert!(s.angle_deg.median <= t.angle_deg, "angle median: {what}");
     assert!(a.reacquisition.mean <= t.back_mean, "back: {what}");
-    assert!(a.reacquisition.max <= t.back_max, "back at last: {what}");
+    assert!(a.reacquisition.max <= t.back_max, "back: worst {what}");
     assert_eq!(a.reacquisition.never, 0, "never back: {what}");
 }
 

@@ -9,7 +9,7 @@ use crate::body::{Near, PointEstimate, Shell, SEGMENTS, STEREO_SIGMAS};
 use crate::frame::YuyvFrame;
 use crate::stereo::{Camera, StereoCalibration};
 use crate::track::region::{Blob, MAX_GROUPS_PER_SCAN, MAX_WINDOWS};
-use crate::track::{floor_px, CameraTracker, Point};
+use crate::track::{CameraTracker, Point};
 use heapless::Vec as HVec;
 
 /// A region's ball radius may be this factor off the marker's own (measured at the start):
@@ -357,22 +357,29 @@ impl Assoc {
                 }
                 let lost_both = !(live[0] || live[1]);
                 let mut splits: Splits = Default::default();
-                for (k, (t, f)) in [(&*left, lf), (&*right, rf)].into_iter().enumerate() {
-                    if let (false, true, Some(f)) = (live[k], scanned[k], f) {
-                        splits[k] = self.splits(i, [Side::Left, Side::Right][k], t, f, cal);
+                let mut split = |side: Side| {
+                    let (t, f) = match side {
+                        Side::Left => (&*left, lf),
+                        Side::Right => (&*right, rf),
+                    };
+                    if let Some(f) = f {
+                        splits[side.index()] = self.splits(i, side, t, f, cal);
                     }
-                }
+                };
                 let found = if live[0] || live[1] {
                     let anchor = if live[0] { Side::Left } else { Side::Right };
                     let lost = anchor.other();
                     if !scanned[lost.index()] || !self.work[i].one_view_ok[anchor.index()] {
                         continue;
                     }
+                    split(lost);
                     self.recover_view(i, anchor, left, right, cal, &splits[lost.index()])
                 } else {
                     if !(scanned[0] && scanned[1]) {
                         continue;
                     }
+                    split(Side::Left);
+                    split(Side::Right);
                     self.recover_pair(i, left, right, cal, &splits)
                 };
                 // Over a free pair that fits `i` too, the exchange is taken only when the
@@ -802,11 +809,15 @@ impl Assoc {
     /// frames 230-233: the rear hand, 60 % to wholly seen again, waited 4 frames while
     /// the front hand's filter spread over both balls). A region split between the
     /// sibling's ball and another ([`CameraTracker::split_region`]) into parts of two
-    /// balls, not halves of one ([`Split::two_balls`](crate::track::Split::two_balls)), the sibling's view clearly on its
-    /// own part ([`Split::clear_for`](crate::track::Split::clear_for)), gives a candidate: the other one's centre, as a region of
-    /// `i`'s image size, is a candidate checked like any region (pairing, size, segments,
-    /// motion). Regions larger than both balls together twice over (a cushion) are not
-    /// split.
+    /// balls, not halves of one ([`Split::two_balls`]), the sibling's view clearly on its
+    /// own part ([`Split::clear_for`]), gives a candidate: the other one's centre, as a
+    /// disk of `i`'s image size, checked like any region (pairing, segments, reach,
+    /// motion; its size is `i`'s own, so only the pair's depth is checked against it).
+    /// Regions smaller than one ball, or larger than both together twice over (a cushion),
+    /// are not split.
+    ///
+    /// [`Split::two_balls`]: crate::track::Split::two_balls
+    /// [`Split::clear_for`]: crate::track::Split::clear_for
     pub(super) fn splits<T: AsRef<[u8]>>(
         &self,
         i: usize,
@@ -851,17 +862,7 @@ impl Assoc {
             if !s.two_balls() || !s.clear_for(p) {
                 continue;
             }
-            let r = own_r.round() as i32;
-            let (x, y) = (floor_px(s.far.x), floor_px(s.far.y));
-            let _ = out.push(Blob {
-                area: disk(own_r).round() as u32,
-                cx: s.far.x,
-                cy: s.far.y,
-                min_x: x - r,
-                min_y: y - r,
-                max_x: x + r,
-                max_y: y + r,
-            });
+            let _ = out.push(Blob::disk(s.far, own_r));
         }
         out
     }
@@ -1090,16 +1091,7 @@ impl Assoc {
                 && !self.claimed(i, anchor.other(), lost, b)
         })?;
         let _ = region;
-        let ri = r_px.round() as i32;
-        let seed = Blob {
-            area: disk.round().max(1.0) as u32,
-            cx: at.x,
-            cy: at.y,
-            min_x: floor_px(at.x) - ri,
-            min_y: floor_px(at.y) - ri,
-            max_x: floor_px(at.x) + ri,
-            max_y: floor_px(at.y) + ri,
-        };
+        let seed = Blob::disk(at, r_px);
         Some((
             seed,
             Pairing {

@@ -1192,6 +1192,7 @@ mod tests {
 
     #[test]
     fn a_region_of_two_touching_balls_splits_into_the_two() {
+        use region::Blob;
         // The rear ball 60 % seen beside the front one (its centre one radius away,
         // drawn first): one region of the colour.
         let ms = [marker("l_hand", RED), marker("r_hand", RED)];
@@ -1239,5 +1240,26 @@ mod tests {
         let grey = frame(128, 96, &[]);
         let g = YuyvFrame::new_checked(&grey[..], 128, 96).unwrap();
         assert_eq!(t.split_region(&g, 0, &blob, holder), None);
+        // A box off the frame, a group the tracker does not have: nothing either. A box of
+        // extreme coordinates is the whole frame, and a holder far off it is taken at its
+        // corner, where it holds no part: neither overflows.
+        let off = Blob {
+            min_x: 200,
+            max_x: 260,
+            ..blob
+        };
+        assert_eq!(t.split_region(&f, 0, &off, holder), None);
+        assert_eq!(t.split_region(&f, 5, &blob, holder), None);
+        let wild = Blob {
+            min_x: i32::MIN,
+            min_y: i32::MIN,
+            max_x: i32::MAX,
+            max_y: i32::MAX,
+            ..blob
+        };
+        let s2 = t.split_region(&f, 0, &wild, holder);
+        assert!(s2.is_some_and(|s| s.two_balls()), "{s2:?}");
+        let corner = Point::from_bits(i32::MAX, i32::MIN);
+        assert_eq!(t.split_region(&f, 0, &wild, corner), None);
     }
 }

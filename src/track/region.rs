@@ -66,6 +66,22 @@ impl Blob {
         w <= 2 * h && h <= 2 * w && (0.45..=most).contains(&fill)
     }
 
+    /// A disk of radius `r_px` at `at`, as a region: its area `π r²` (at least 1) and the
+    /// box of whole pixels `r_px` (rounded) around `at`'s pixel.
+    pub fn disk(at: Point, r_px: f64) -> Blob {
+        let r = r_px.round() as i32;
+        let (x, y) = (floor_px(at.x), floor_px(at.y));
+        Blob {
+            area: (std::f64::consts::PI * r_px * r_px).round().max(1.0) as u32,
+            cx: at.x,
+            cy: at.y,
+            min_x: x - r,
+            min_y: y - r,
+            max_x: x + r,
+            max_y: y + r,
+        }
+    }
+
     /// The centroid as a point.
     pub fn centre(&self) -> Point {
         Point {

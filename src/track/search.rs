@@ -5,9 +5,11 @@ use heapless::Vec as HVec;
 
 use super::filter::radius_of_area;
 use super::noise::{noise4, noise_mult};
-use super::region::Blob;
+use super::region::{Blob, MAX_GROUPS_PER_SCAN};
 use super::MarkerView;
-use super::{CameraTracker, MarkerState, Particle, Point, MAX_MARKERS, VELOCITY_MEMORY_FRAMES};
+use super::{
+    CameraTracker, MarkerState, Particle, Point, MAX_MARKERS, SCAN_STEP, VELOCITY_MEMORY_FRAMES,
+};
 use crate::frame::YuyvFrame;
 
 impl CameraTracker {
@@ -339,8 +341,8 @@ impl CameraTracker {
 
 /// One region of a colour split between two balls ([`CameraTracker::split_region`]):
 /// each ball's pixels (the nearer centre's), their centroid, and their spread across the
-/// line between the two centroids (standard deviation, pixels: half the radius of a disk,
-/// whole or cut along that line).
+/// line between the two centroids (standard deviation, pixels: 0.50-0.52 of the radius of
+/// a disk, whole or cut along that line).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Split {
     /// The ball whose view was given (the region's holder).
@@ -356,10 +358,12 @@ pub struct Split {
 /// A split's two parts are two balls when their centroids are at least this many radii
 /// apart, the radius measured on the parts themselves (twice their spread across the line
 /// between the centroids: [`Split::two_balls`]). Split at the bisector, two overlapping
-/// disks of one size give each its disk cut at half the distance `D` of their centres:
-/// the centroids are `D` + 2 × 0.17 radii apart at `D` = 1 (the rear ball 61 % seen),
-/// 0.8 + 2 × 0.22 = 1.24 at `D` = 0.8 (51 %), 1.09 at `D` = 0.5 (31 %); one ball halved
-/// gives 0.85. Scale-free: blur and a stale size move both alike (in `dance` 320x240, +3,
+/// disks of one size give each its disk cut at half the distance `D` of their centres (in
+/// radii), whose spread across is 0.52: the centroids are `D` + 2 × 0.17 = 1.34 apart at
+/// `D` = 1 (the rear ball 61 % seen), 1.29 measured radii; 1.24 and 1.19 at `D` = 0.8
+/// (49.5 %); 1.09 and 1.05 at `D` = 0.5 (31 %); one ball halved gives 0.85. The bound is
+/// crossed at `D` ≈ 0.7, the rear ball 44 % seen. Scale-free: blur and a stale size move
+/// both alike (in `dance` 320x240, +3,
 /// frame 245, the rear hand wholly behind the front one and its filter on half of it, the
 /// region's 60 px² were 1.5 times the disk of the ball's measured size).
 const TWO_BALLS_APART: f64 = 1.15;
@@ -404,7 +408,8 @@ impl CameraTracker {
     /// started from `holder` and the pixel farthest from it. Where one ball is partly
     /// behind the other, the front ball keeps its disk minus the half of the overlap on
     /// the far side and the other gets the rest: each centroid a few tenths of a radius
-    /// outward of its centre. `None` if the region has no pixel of the colour.
+    /// outward of its centre. `None` if a part has no pixel of the colour, the box is off
+    /// the frame, or `g` is no group.
     ///
     /// Cost: one table look-up per pixel of the region's box per round, plus one.
     pub fn split_region<T: AsRef<[u8]>>(
@@ -414,13 +419,21 @@ impl CameraTracker {
         blob: &Blob,
         holder: Point,
     ) -> Option<Split> {
-        if g >= self.groups.len() || g >= 16 {
+        if g >= self.groups.len() || g >= MAX_GROUPS_PER_SCAN {
             return None;
         }
         let bit = 1u16 << g;
         let (w, h) = (frame.width() as i32, frame.height() as i32);
-        let (x0, y0) = ((blob.min_x - 1).max(0), (blob.min_y - 1).max(0));
-        let (x1, y1) = ((blob.max_x + 1).min(w - 1), (blob.max_y + 1).min(h - 1));
+        // The region's box and the scan grid's step around it.
+        let m = SCAN_STEP as i32 - 1;
+        let (x0, y0) = (
+            blob.min_x.saturating_sub(m).max(0),
+            blob.min_y.saturating_sub(m).max(0),
+        );
+        let (x1, y1) = (
+            blob.max_x.saturating_add(m).min(w - 1),
+            blob.max_y.saturating_add(m).min(h - 1),
+        );
         if x0 > x1 || y0 > y1 {
             return None;
         }
@@ -430,8 +443,13 @@ impl CameraTracker {
             row.get(pair..pair + 4)
                 .is_some_and(|p| table.lookup(p[((x & 1) * 2) as usize], p[1], p[3]) & bit != 0)
         };
-        // Centres in Q8 bits; pixel centres at integer coordinates.
-        let (hx, hy) = (i64::from(holder.x.to_bits()), i64::from(holder.y.to_bits()));
+        // Centres in Q8 bits; pixel centres at integer coordinates. A holder off the box is
+        // taken at its edge.
+        let clamp = |v: i32, lo: i32, hi: i32| i64::from(v.clamp(lo << 8, hi << 8));
+        let (hx, hy) = (
+            clamp(holder.x.to_bits(), x0, x1),
+            clamp(holder.y.to_bits(), y0, y1),
+        );
         let mut far: Option<(i64, i64, i64)> = None;
         for y in y0..=y1 {
             let row = frame.row(y as u32);
@@ -448,7 +466,7 @@ impl CameraTracker {
         let (_, fx, fy) = far?;
         let mut centres = [(hx, hy), (fx, fy)];
         let mut counts = [0u32; 2];
-        // Per part: Σx, Σy, Σx², Σy², Σxy of the last round (Q8 bits, and their squares).
+        // Per part: Σx, Σy in Q8 bits, and Σx², Σy², Σxy in whole pixels, of the last round.
         let mut sums = [[0i64; 5]; 2];
         for _ in 0..SPLIT_ROUNDS {
             sums = [[0; 5]; 2];
@@ -462,7 +480,7 @@ impl CameraTracker {
                     let (px, py) = (i64::from(x) << 8, i64::from(y) << 8);
                     let d = |(cx, cy): (i64, i64)| (px - cx).pow(2) + (py - cy).pow(2);
                     let k = usize::from(d(centres[1]) < d(centres[0]));
-                    let (qx, qy) = (px >> 8, py >> 8);
+                    let (qx, qy) = (i64::from(x), i64::from(y));
                     let s = &mut sums[k];
                     s[0] += px;
                     s[1] += py;
@@ -497,6 +515,9 @@ impl CameraTracker {
                 .max(0.0)
                 .sqrt()
         };
+        if counts.contains(&0) {
+            return None;
+        }
         let point = |(x, y): (i64, i64)| Point::from_bits(x as i32, y as i32);
         Some(Split {
             near: point(centres[0]),
