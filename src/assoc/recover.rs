@@ -867,6 +867,25 @@ impl Assoc {
         out
     }
 
+    /// What lost marker `i` may take in `side`: group `g`'s marker-like regions in `t`
+    /// that no sibling holds or that `may_take` allows it, each with its holder, then
+    /// `splits` ([`Assoc::splits`]: a sibling's other ball, held by none).
+    fn candidates<'a>(
+        &'a self,
+        i: usize,
+        side: Side,
+        t: &'a CameraTracker,
+        g: usize,
+        splits: &'a [Blob],
+    ) -> impl Iterator<Item = (&'a Blob, Option<usize>)> + 'a {
+        let regions = t.blobs(g).iter().filter(|b| b.is_marker_like());
+        let regions = regions.filter_map(move |b| {
+            let holder = self.claimant(i, side, t, b);
+            self.may_take(i, holder).then_some((b, holder))
+        });
+        regions.chain(splits.iter().map(|b| (b, None)))
+    }
+
     /// Whether region `b` of group `g` in `side` holds another live marker's view.
     pub(super) fn claimed(&self, i: usize, side: Side, t: &CameraTracker, b: &Blob) -> bool {
         self.claimant(i, side, t, b).is_some()
@@ -1019,15 +1038,9 @@ impl Assoc {
         // The anchor's view as a region of its own radius at its centre.
         let a = super::parted::view_blob(ta, i)?;
         let mut best: Option<(f64, Blob, Pairing)> = None;
-        for (b, split) in candidates(tl, g, splits) {
-            // A region a sibling holds, on the rules of the pair recovery (`may_take`,
-            // `one_ball_if_held`); a split one is the sibling's other ball.
-            let holder = (!split)
-                .then(|| self.claimant(i, anchor.other(), tl, b))
-                .flatten();
-            if !(split || b.is_marker_like()) || !self.may_take(i, holder) {
-                continue;
-            }
+        // A region a sibling holds, on the rules of the pair recovery (`may_take`,
+        // `one_ball_if_held`); a split one is the sibling's other ball.
+        for (b, holder) in self.candidates(i, anchor.other(), tl, g, splits) {
             let pairing = match anchor {
                 Side::Left => self.pair(cal, &a, b),
                 Side::Right => self.pair(cal, b, &a),
@@ -1139,20 +1152,8 @@ impl Assoc {
             };
         }
         let mut best: Option<(f64, Blob, Blob, Pairing)> = None;
-        for (lb, lsplit) in candidates(left, g, &splits[0]) {
-            let lj = (!lsplit)
-                .then(|| self.claimant(i, Side::Left, left, lb))
-                .flatten();
-            if !(lsplit || lb.is_marker_like()) || !self.may_take(i, lj) {
-                continue;
-            }
-            for (rb, rsplit) in candidates(right, g, &splits[1]) {
-                let rj = (!rsplit)
-                    .then(|| self.claimant(i, Side::Right, right, rb))
-                    .flatten();
-                if !(rsplit || rb.is_marker_like()) || !self.may_take(i, rj) {
-                    continue;
-                }
+        for (lb, lj) in self.candidates(i, Side::Left, left, g, &splits[0]) {
+            for (rb, rj) in self.candidates(i, Side::Right, right, g, &splits[1]) {
                 let Some(p) = self.pair(cal, lb, rb) else {
                     continue;
                 };
@@ -1216,17 +1217,6 @@ impl Assoc {
         }
         None
     }
-}
-
-/// Group `g`'s regions in `t` and then `splits`, the splits of regions its siblings hold
-/// ([`Assoc::splits`]), each with whether it is one.
-fn candidates<'a>(
-    t: &'a CameraTracker,
-    g: usize,
-    splits: &'a [Blob],
-) -> impl Iterator<Item = (&'a Blob, bool)> + 'a {
-    let regions = t.blobs(g).iter().map(|b| (b, false));
-    regions.chain(splits.iter().map(|b| (b, true)))
 }
 
 /// `Σ (residual / tol)²` of a point against the shells and the prediction, each `tol`

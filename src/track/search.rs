@@ -356,16 +356,16 @@ pub struct Split {
 }
 
 /// A split's two parts are two balls when their centroids are at least this many radii
-/// apart, the radius measured on the parts themselves (twice their spread across the line
-/// between the centroids: [`Split::two_balls`]). Split at the bisector, two overlapping
+/// apart, the radius measured on the parts themselves (the sum of their spreads across the
+/// line between the centroids: [`Split::two_balls`]). Split at the bisector, two overlapping
 /// disks of one size give each its disk cut at half the distance `D` of their centres (in
 /// radii), whose spread across is 0.52: the centroids are `D` + 2 × 0.17 = 1.34 apart at
 /// `D` = 1 (the rear ball 61 % seen), 1.29 measured radii; 1.24 and 1.19 at `D` = 0.8
 /// (49.5 %); 1.09 and 1.05 at `D` = 0.5 (31 %); one ball halved gives 0.85. The bound is
 /// crossed at `D` ≈ 0.7, the rear ball 44 % seen. Scale-free: blur and a stale size move
-/// both alike (in `dance` 320x240, +3,
-/// frame 245, the rear hand wholly behind the front one and its filter on half of it, the
-/// region's 60 px² were 1.5 times the disk of the ball's measured size).
+/// both alike (in `dance` 320x240, +3, frame 245, the rear hand wholly behind the front
+/// one and its filter on half of it, the region's 60 px² were 1.5 times the disk of the
+/// ball's measured size).
 const TWO_BALLS_APART: f64 = 1.15;
 
 /// A split is clear for a view at most this share of its distance to the other part's
@@ -390,11 +390,11 @@ impl Split {
     }
 }
 
-/// Euclidean distance in pixels, by `sqrt` (correctly rounded everywhere, unlike `hypot`:
-/// a split's decisions are the same bit for bit on every CPU).
+/// Euclidean distance in pixels: the square root of [`Point::dist2`] (exact in integers;
+/// `sqrt` is correctly rounded everywhere, unlike `hypot`: a split's decisions are the
+/// same bit for bit on every CPU).
 fn distance(a: Point, b: Point) -> f64 {
-    let (dx, dy) = (a.u() - b.u(), a.v() - b.v());
-    (dx * dx + dy * dy).sqrt()
+    (a.dist2(b) as f64).sqrt() / 256.0
 }
 
 /// Rounds of [`CameraTracker::split_region`]'s two-means: from the holder and the
@@ -438,10 +438,15 @@ impl CameraTracker {
             return None;
         }
         let table = &*self.table;
-        let member = |row: &[u8], x: i32| {
-            let pair = ((x & !1) * 2) as usize;
-            row.get(pair..pair + 4)
-                .is_some_and(|p| table.lookup(p[((x & 1) * 2) as usize], p[1], p[3]) & bit != 0)
+        // The region's pixels: those of the box in the group's colour.
+        let pixels = || {
+            (y0..=y1)
+                .flat_map(move |y| (x0..=x1).map(move |x| (x, y)))
+                .filter(|&(x, y)| {
+                    frame
+                        .ycbcr(x, y)
+                        .is_some_and(|p| table.lookup(p[0], p[1], p[2]) & bit != 0)
+                })
         };
         // Centres in Q8 bits; pixel centres at integer coordinates. A holder off the box is
         // taken at its edge.
@@ -451,16 +456,11 @@ impl CameraTracker {
             clamp(holder.y.to_bits(), y0, y1),
         );
         let mut far: Option<(i64, i64, i64)> = None;
-        for y in y0..=y1 {
-            let row = frame.row(y as u32);
-            for x in x0..=x1 {
-                if member(row, x) {
-                    let (px, py) = (i64::from(x) << 8, i64::from(y) << 8);
-                    let d2 = (px - hx).pow(2) + (py - hy).pow(2);
-                    if far.is_none_or(|(d, _, _)| d2 > d) {
-                        far = Some((d2, px, py));
-                    }
-                }
+        for (x, y) in pixels() {
+            let (px, py) = (i64::from(x) << 8, i64::from(y) << 8);
+            let d2 = (px - hx).pow(2) + (py - hy).pow(2);
+            if far.is_none_or(|(d, _, _)| d2 > d) {
+                far = Some((d2, px, py));
             }
         }
         let (_, fx, fy) = far?;
@@ -471,24 +471,18 @@ impl CameraTracker {
         for _ in 0..SPLIT_ROUNDS {
             sums = [[0; 5]; 2];
             counts = [0; 2];
-            for y in y0..=y1 {
-                let row = frame.row(y as u32);
-                for x in x0..=x1 {
-                    if !member(row, x) {
-                        continue;
-                    }
-                    let (px, py) = (i64::from(x) << 8, i64::from(y) << 8);
-                    let d = |(cx, cy): (i64, i64)| (px - cx).pow(2) + (py - cy).pow(2);
-                    let k = usize::from(d(centres[1]) < d(centres[0]));
-                    let (qx, qy) = (i64::from(x), i64::from(y));
-                    let s = &mut sums[k];
-                    s[0] += px;
-                    s[1] += py;
-                    s[2] += qx * qx;
-                    s[3] += qy * qy;
-                    s[4] += qx * qy;
-                    counts[k] += 1;
-                }
+            for (x, y) in pixels() {
+                let (px, py) = (i64::from(x) << 8, i64::from(y) << 8);
+                let d = |(cx, cy): (i64, i64)| (px - cx).pow(2) + (py - cy).pow(2);
+                let k = usize::from(d(centres[1]) < d(centres[0]));
+                let (qx, qy) = (i64::from(x), i64::from(y));
+                let s = &mut sums[k];
+                s[0] += px;
+                s[1] += py;
+                s[2] += qx * qx;
+                s[3] += qy * qy;
+                s[4] += qx * qy;
+                counts[k] += 1;
             }
             for k in 0..2 {
                 if counts[k] > 0 {
