@@ -274,10 +274,12 @@ pub(super) struct Region {
 ///
 /// 1. Each pixel of the marker's colour (nearer `c` than any same-colour sibling) gets a
 ///    membership from 1 (within 0.6 of the region's colour distance) down to 0 at its
-///    edge, so an edge pixel half covered by the ball counts about half; a gap of up to
-///    a radius between two pixels of membership ≥ ½ on a row counts 1 whatever its
-///    colour: a specular highlight, too pale to be the colour, leaves no hole (a longer
-///    gap is the wall between the ball and something else of its colour).
+///    edge, so an edge pixel half covered by the ball counts about half; a hole (pixels
+///    under ½ closed all round by members, at most a radius across) counts 1 whatever
+///    its colour: a specular highlight, too pale to be the colour, leaves none. A gap
+///    open at an end is not a hole however narrow: it is the wall between the ball and
+///    something else of its colour (a poster's edge), which filled made the two one
+///    region (see [`fill_holes`]).
 /// 2. The centre is found by mean shift with a flat kernel of the marker's radius + 2 px
 ///    (its edge a one-pixel ramp), three steps from the filter's prediction `start` (the
 ///    particles' mean after the motion step): a same-coloured object that touches the ball
@@ -290,8 +292,8 @@ pub(super) struct Region {
 /// Every pixel well inside the colour region weighs the same, so a ball lit from one side,
 /// darker on the other, is not pulled toward its lit side (a likelihood-weighted centroid
 /// is: the lit side matches the set colour better). Integer arithmetic throughout. Cost:
-/// one table load per window pixel, an HSV conversion for those the table passes, and two
-/// passes over the window's marked pixels.
+/// one table load per window pixel, an HSV conversion for those the table passes, a walk
+/// of the window's pixels not of the colour, and two passes over its marked pixels.
 fn refine<T: AsRef<[u8]>>(
     m: &mut MarkerTrack,
     table: &RegionTable,
@@ -321,7 +323,10 @@ fn refine<T: AsRef<[u8]>>(
     // circle or the frame) is OUTSIDE.
     let mut grid = [OUTSIDE; SIDE * SIDE];
     let (ox, oy) = (wx - rw, wy - rw);
-    let (mut ring_px, mut ring_hit, mut marked) = (0u32, 0u32, 0u32);
+    let (mut ring_px, mut ring_hit, mut marked, mut gaps) = (0u32, 0u32, 0u32, 0u32);
+    // The cells of the rows' gaps where holes can be, and whether each is in a gap up to
+    // a radius long.
+    let mut candidates: HVec<(u16, bool), CANDIDATES> = HVec::new();
     let hole_max = disk.max(2);
     let (y0, y1) = ((wy - rw).max(0), (wy + rw).min(frame.height() as i32 - 1));
     let (ring_in2, r2) = (ring_in * ring_in, r * r);
@@ -343,29 +348,35 @@ fn refine<T: AsRef<[u8]>>(
         for &s in siblings {
             let _ = nearer.push(nearer_on_row(c, s, y));
         }
-        // Holes in a row's run up to a ball's radius long (a highlight, noise) are filled;
-        // a longer gap is between two objects.
+        // The row's gaps between members: up to a radius long, their empty cells count as
+        // the colour when telling a ball beside a large region of it (below: the wall's
+        // few pixels do not make a ball and a poster two things there); up to a cell
+        // more, they are where holes can be (`fill_holes`).
         let mut last_member = None;
         for (k, x) in (x0..=x1).enumerate() {
             let w = member(m, table, bit, row, x, &nearer, (core2, ramp));
+            cells[k] = w;
+            marked += u32::from(w != 0);
             if w >= 128 {
                 let d2c = (x - cx) * (x - cx) + dyc * dyc;
                 ring_hit += u32::from(d2c > ring_in2 && d2c <= r2);
                 if let Some(last) = last_member {
-                    let gap = k - last - 1;
-                    if gap > 0 && gap <= hole_max as usize {
-                        for cell in &mut cells[last + 1..k] {
-                            marked += u32::from(*cell == 0);
-                            *cell = 256;
-                        }
-                    }
+                    let base = g + (x0 - ox) as usize;
+                    gaps += mark_gap(cells, last + 1..k, base, hole_max, &mut candidates);
                 }
                 last_member = Some(k);
             }
-            cells[k] = w;
-            marked += u32::from(w != 0);
         }
     }
+    // Holes (a highlight, noise) are filled: the parts of the window not of the colour
+    // closed all round by it and at most a radius across. A gap open at an end, however
+    // narrow, is the wall between the ball and something else of its colour (a poster's
+    // edge: filled, the two were one region and pulled the centre toward it).
+    let (xa, xb) = ((wx - rw).max(0), (wx + rw).min(frame.width() as i32 - 1));
+    let window = [xa, y0, xb, y1, ox, oy];
+    let (filled, filled_gaps) = fill_holes(&mut grid, window, hole_max, &candidates);
+    marked += filled;
+    gaps -= filled_gaps;
     let ring = (ring_hit * 255).checked_div(ring_px).unwrap_or(0) as u8;
     if marked < m.p.min_region_px.div_ceil(2) {
         return Region {
@@ -376,9 +387,7 @@ fn refine<T: AsRef<[u8]>>(
         };
     }
     // Mean shift from the prediction; from the window's centroid if that misses.
-    let (xa, xb) = ((wx - rw).max(0), (wx + rw).min(frame.width() as i32 - 1));
     let kernel = m.radius_q8.max(256) + 2 * 256;
-    let window = [xa, y0, xb, y1, ox, oy];
     // A full disk's weight: π r² pixels of 256 (r in Q8: r² · 804 / 65536 · 256).
     let disk_w = (m.radius_q8.max(256) as i64).pow(2) * 804 / 256 / 256;
     let mut centre = start;
@@ -418,7 +427,7 @@ fn refine<T: AsRef<[u8]>>(
     // the most disk-like place in the window (a box-filter search over all of it), nearest
     // last frame's position among near-equals.
     let disk_px = (disk_w / 256) as u32;
-    if ring > MERGED_RING && marked > MERGED_AREA * disk_px.max(1) {
+    if ring > MERGED_RING && marked + gaps > MERGED_AREA * disk_px.max(1) {
         let radius = m.radius_q8.max(256);
         let seed = most_disk_like(&grid, window, radius, previous);
         let (fit, ring_fit, held) = fit_disk(&grid, window, seed, radius);
@@ -579,6 +588,124 @@ const MERGED_RING: u8 = 90;
 
 /// ...and the window holds more of the colour than this many balls' worth.
 const MERGED_AREA: u32 = 3;
+
+/// Marks the cells `gap` of a row (`cells`, the row's cells from grid index `base` on)
+/// between two members as candidates of [`fill_holes`] when the gap is at most
+/// `max + 1` long, flagged when at most `max`; returns the flagged gap's empty cells.
+fn mark_gap(
+    cells: &mut [u16],
+    gap: std::ops::Range<usize>,
+    base: usize,
+    max: i32,
+    candidates: &mut HVec<(u16, bool), { CANDIDATES }>,
+) -> u32 {
+    let len = gap.len();
+    if len == 0 || len > max as usize + 1 {
+        return 0;
+    }
+    let short = len <= max as usize;
+    let mut empty = 0;
+    for i in gap {
+        empty += u32::from(short && cells[i] == 0);
+        cells[i] += CANDIDATE;
+        let _ = candidates.push(((base + i) as u16, short));
+    }
+    empty
+}
+
+/// Room for every cell of the refinement window's grid.
+const CANDIDATES: usize = (2 * MAX_WINDOW as usize + 1).pow(2);
+
+/// A candidate cell of a hole holds its membership plus this while [`fill_holes`] runs...
+const CANDIDATE: u16 = 1024;
+
+/// ...and plus this once walked.
+const WALKED: u16 = 2048;
+
+/// Fills the holes of the membership `grid` in `window` (`[xa, y0, xb, y1, ox, oy]` as
+/// for [`shift`]): each 4-connected part of cells under ½ membership that touches
+/// neither another such cell outside it, nor a cell outside the window, nor the
+/// window's box, and whose box is at most `max` px across, becomes a full member (256).
+/// A highlight on the ball is such a part; the wall between the ball and a poster of its
+/// colour is open at its ends, however narrow.
+///
+/// Only cells in a row's gap of at most `max + 1` cells between members can be in such a
+/// part (its cells on a row lie between two members): `candidates` are those, each
+/// marked in the grid (+[`CANDIDATE`]) and flagged when its gap is at most `max` long;
+/// only they are walked, and the grid is restored. Returns how many empty cells were
+/// filled, and how many of those were in flagged gaps. No allocation.
+fn fill_holes(
+    grid: &mut [u16],
+    window: [i32; 6],
+    max: i32,
+    candidates: &[(u16, bool)],
+) -> (u32, u32) {
+    const SIDE: usize = 2 * MAX_WINDOW as usize + 1;
+    let [xa, y0, xb, y1, ox, oy] = window;
+    let (bx0, by0) = ((xa - ox) as usize, (y0 - oy) as usize);
+    let (bx1, by1) = ((xb - ox) as usize, (y1 - oy) as usize);
+    let max = max.max(0) as usize;
+    let mut stack: HVec<u16, { SIDE * SIDE }> = HVec::new();
+    let mut part: HVec<u16, { SIDE * SIDE }> = HVec::new();
+    for &(i, _) in candidates {
+        let i = i as usize;
+        if grid[i] >= WALKED {
+            continue;
+        }
+        grid[i] += WALKED - CANDIDATE;
+        stack.clear();
+        part.clear();
+        let _ = stack.push(i as u16);
+        let (x, y) = (i % SIDE, i / SIDE);
+        let (mut hole, mut lx, mut hx, mut ly, mut hy) = (true, x, x, y, y);
+        while let Some(j) = stack.pop() {
+            let j = j as usize;
+            let (jx, jy) = (j % SIDE, j / SIDE);
+            let _ = part.push(j as u16);
+            (lx, hx, ly, hy) = (lx.min(jx), hx.max(jx), ly.min(jy), hy.max(jy));
+            let neighbours = [
+                (jx > bx0).then(|| j - 1),
+                (jx < bx1).then_some(j + 1),
+                (jy > by0).then(|| j - SIDE),
+                (jy < by1).then_some(j + SIDE),
+            ];
+            for k in neighbours {
+                // The box's edge, a cell outside the window and a cell under ½ that is no
+                // candidate open the part; it is walked whole all the same.
+                let Some(k) = k else {
+                    hole = false;
+                    continue;
+                };
+                let w = grid[k];
+                if (CANDIDATE..WALKED).contains(&w) {
+                    grid[k] += WALKED - CANDIDATE;
+                    let _ = stack.push(k as u16);
+                } else if w == OUTSIDE || w < 128 {
+                    hole = false;
+                }
+            }
+        }
+        if hole && hx - lx <= max && hy - ly <= max {
+            for &j in &part {
+                // Marked filled: 256 + WALKED is no membership plus WALKED.
+                grid[j as usize] = 256 + WALKED + 1 + (grid[j as usize] - WALKED);
+            }
+        }
+    }
+    let (mut filled, mut filled_gaps) = (0u32, 0u32);
+    for &(i, short) in candidates {
+        let w = &mut grid[i as usize];
+        if *w > 256 + WALKED {
+            let was = *w - (256 + WALKED + 1);
+            filled += u32::from(was == 0);
+            filled_gaps += u32::from(was == 0 && short);
+            *w = 256;
+        } else {
+            *w -= WALKED;
+        }
+    }
+    (filled, filled_gaps)
+}
 
 /// Least fill (0..=255) of the disk fitted in a large region for it to be a ball.
 const NO_BALL_FILL: u8 = 128;
@@ -979,6 +1106,103 @@ mod tests {
                 assert_eq!(got, brute, "dy {dy} span {x0}..={x1}");
             }
         }
+    }
+
+    /// The grid of a picture (`#` a member, `.` not, ` ` outside the window: only at a
+    /// row's ends, as outside a window's chord) after
+    /// [`fill_holes`] with holes up to `max` px across, as a picture.
+    fn filled(picture: &[&str], max: i32) -> Vec<String> {
+        const SIDE: usize = 2 * MAX_WINDOW as usize + 1;
+        let mut grid = [OUTSIDE; SIDE * SIDE];
+        let (w, h) = (picture[0].len(), picture.len());
+        let mut candidates = HVec::new();
+        for (y, row) in picture.iter().enumerate() {
+            let cells = &mut grid[y * SIDE..y * SIDE + w];
+            for (cell, c) in cells.iter_mut().zip(row.bytes()) {
+                *cell = match c {
+                    b'#' => 256,
+                    b'.' => 0,
+                    _ => OUTSIDE,
+                };
+            }
+            let mut last = None;
+            for k in 0..w {
+                if (128..=256).contains(&cells[k]) {
+                    if let Some(l) = last {
+                        mark_gap(cells, l + 1..k, y * SIDE, max, &mut candidates);
+                    }
+                    last = Some(k);
+                }
+            }
+        }
+        let window = [0, 0, w as i32 - 1, h as i32 - 1, 0, 0];
+        fill_holes(&mut grid, window, max, &candidates);
+        (0..h)
+            .map(|y| {
+                grid[y * SIDE..y * SIDE + w]
+                    .iter()
+                    .map(|&v| match v {
+                        256 => '#',
+                        0 => '.',
+                        OUTSIDE => ' ',
+                        _ => '?',
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn only_holes_closed_all_round_and_small_are_filled() {
+        // A highlight inside the ball is filled; one open to the ball's edge, the wall
+        // between the ball and a poster of its colour, and a hole wider than `max` are not.
+        let picture = [
+            "..........................",
+            "....#######....#########..",
+            "...###..####...#.......#..",
+            "...###..####...#.......#..",
+            "...#########...#.......#..",
+            "...##.######...#########..",
+            "...##.######..............",
+            "....#.####................",
+            "..........................",
+        ];
+        let want = [
+            "..........................",
+            "....#######....#########..",
+            "...#########...#.......#..",
+            "...#########...#.......#..",
+            "...#########...#.......#..",
+            "...##.######...#########..",
+            "...##.######..............",
+            "....#.####................",
+            "..........................",
+        ];
+        assert_eq!(filled(&picture, 3), want);
+        // The wall: the ball and the poster on the right, a 2 px gap all down.
+        let picture = [
+            "...........##########",
+            "....####...##########",
+            "...######..##########",
+            "...##.###..##########",
+            "...######..##########",
+            "....####...##########",
+            "...........##########",
+        ];
+        let want = [
+            "...........##########",
+            "....####...##########",
+            "...######..##########",
+            "...######..##########",
+            "...######..##########",
+            "....####...##########",
+            "...........##########",
+        ];
+        assert_eq!(filled(&picture, 3), want);
+        // A cell outside the window opens a part too (left), one closed all round is
+        // filled (right).
+        let picture = ["  ####", "#..#.#", "######"];
+        assert_eq!(filled(&picture, 3), ["  ####", "#..###", "######"]);
     }
 
     #[test]

@@ -1015,6 +1015,47 @@ mod tests {
         }
     }
 
+    /// The ball's worst error, px, over the frames it holds still `gap` px from a large
+    /// region of its colour (a poster's edge on its right; none for `None`) after coming
+    /// up to it from the left.
+    fn beside_a_poster(gap: Option<f64>) -> f64 {
+        let ms = [marker("a", RED)];
+        let mut t = CameraTracker::new(&ms, 128, 96, 3, 0);
+        let r = 8.0;
+        let f = |b: Vec<u8>| YuyvFrame::new_checked(b, 128, 96).unwrap();
+        let mut worst: f64 = 0.0;
+        for k in 0..40 {
+            let x = 30.0 + f64::from(k.min(10));
+            let mut scene = vec![(x, 48.0, r, RED)];
+            // The start takes the largest region: the ball alone first.
+            if let (Some(gap), 2..) = (gap, k) {
+                scene.push((40.0 + r + gap + 30.0, 48.0, 30.0, RED));
+            }
+            let v = t.step(&f(frame(128, 96, &scene)))[0];
+            if k >= 10 {
+                let p = v.position.expect("tracked beside the poster");
+                worst = worst.max((p.u() - x).hypot(p.v() - 48.0));
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn a_ball_beside_a_poster_of_its_colour_is_not_pulled_onto_it() {
+        // Measured: 0.11 px alone, 0.25-0.50 px at gaps of 3 to 5 px (the radius still
+        // grows a little into the poster). With every gap on a row up to a radius long
+        // filled as a highlight's hole, the ball and the poster were one region and the
+        // filter went onto the poster: 40.7, 18.0 and 8.8 px off.
+        let alone = beside_a_poster(None);
+        for gap in [3.0, 4.0, 5.0] {
+            let e = beside_a_poster(Some(gap));
+            assert!(
+                e < alone + 0.6,
+                "gap {gap} px: {e:.2} px off, alone {alone:.2}"
+            );
+        }
+    }
+
     #[test]
     fn the_noise_follows_the_markers_size() {
         let mut ms = [marker("a", RED)];
