@@ -328,6 +328,8 @@ fn refine<T: AsRef<[u8]>>(
     // a radius long.
     let mut candidates: HVec<(u16, bool), CANDIDATES> = HVec::new();
     let hole_max = disk.max(2);
+    // A ball's width on a row, px, with a pixel of edge each side.
+    let ball_w = ((m.radius_q8.max(256) * 2 + 255) >> 8) as usize + 2;
     let (y0, y1) = ((wy - rw).max(0), (wy + rw).min(frame.height() as i32 - 1));
     let (ring_in2, r2) = (ring_in * ring_in, r * r);
     for y in y0..=y1 {
@@ -352,6 +354,12 @@ fn refine<T: AsRef<[u8]>>(
         // the colour when telling a ball beside a large region of it (below: the wall's
         // few pixels do not make a ball and a poster two things there); up to a cell
         // more, they are where holes can be (`fill_holes`).
+        // The row's runs of members, then its gaps: between two runs no wider than a
+        // ball (a highlight, two balls side by side), or two wider ones (inside a
+        // region), a gap up to a radius long is the colour; between a ball's run and a
+        // wider one or one the window cuts (the wall beside a poster of its colour) it is
+        // a hole only if closed all round (`fill_holes`).
+        let mut runs: HVec<(usize, usize), { MAX_WINDOW as usize + 2 }> = HVec::new();
         let mut last_member = None;
         for (k, x) in (x0..=x1).enumerate() {
             let w = member(m, table, bit, row, x, &nearer, (core2, ramp));
@@ -360,11 +368,29 @@ fn refine<T: AsRef<[u8]>>(
             if w >= 128 {
                 let d2c = (x - cx) * (x - cx) + dyc * dyc;
                 ring_hit += u32::from(d2c > ring_in2 && d2c <= r2);
-                if let Some(last) = last_member {
-                    let base = g + (x0 - ox) as usize;
-                    gaps += mark_gap(cells, last + 1..k, base, hole_max, &mut candidates);
+                match (last_member, runs.last_mut()) {
+                    (Some(last), Some(run)) if last + 1 == k => run.1 = k,
+                    _ => {
+                        let _ = runs.push((k, k));
+                    }
                 }
                 last_member = Some(k);
+            }
+        }
+        let base = g + (x0 - ox) as usize;
+        for pair in runs.windows(2) {
+            let [(a0, a1), (b0, b1)] = [pair[0], pair[1]];
+            // A run cut by the window's edge may be as wide as a poster.
+            let wide =
+                |(l, r): (usize, usize)| r + 1 - l > ball_w || l == 0 || r + 1 == cells.len();
+            let gap = a1 + 1..b0;
+            if gap.len() <= hole_max as usize && wide((a0, a1)) == wide((b0, b1)) {
+                for cell in &mut cells[gap] {
+                    marked += u32::from(*cell == 0);
+                    *cell = 256;
+                }
+            } else {
+                gaps += mark_gap(cells, gap, base, hole_max, &mut candidates);
             }
         }
     }
