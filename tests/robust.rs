@@ -255,8 +255,8 @@ fn crossing_320() {
 /// (`noise_radius_px = 7`, as the 320x240 board configs set it): the plain targets hold.
 /// Measured: lost 0.47 %, 0 swaps, longest wrong run 1 frame, 3D median 7.5 mm, back within
 /// 3 frames, after 0.9 on average (before a gap between a ball's run and a wider one
-/// stopped counting as a highlight's hole: 0.54 %, 0 frames; before the splits: 0.66 %,
-/// within 4, 1.1).
+/// stopped counting as a highlight's hole: 0.54 %, longest wrong run 0 frames; before the
+/// splits: 0.66 %, within 4, 1.1).
 #[test]
 fn crossing_320_noise_scaled() {
     let spec = small("crossing");

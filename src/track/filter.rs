@@ -274,12 +274,13 @@ pub(super) struct Region {
 ///
 /// 1. Each pixel of the marker's colour (nearer `c` than any same-colour sibling) gets a
 ///    membership from 1 (within 0.6 of the region's colour distance) down to 0 at its
-///    edge, so an edge pixel half covered by the ball counts about half; a hole (pixels
-///    under ½ closed all round by members, at most a radius across) counts 1 whatever
-///    its colour: a specular highlight, too pale to be the colour, leaves none. A gap
-///    open at an end is not a hole however narrow: it is the wall between the ball and
-///    something else of its colour (a poster's edge), which filled made the two one
-///    region (see [`fill_holes`]).
+///    edge, so an edge pixel half covered by the ball counts about half. A gap of up to
+///    a radius on a row counts 1 whatever its colour between two runs of membership ≥ ½
+///    no wider than a ball (a specular highlight, too pale to be the colour; two balls
+///    side by side) or two wider ones (inside a region). Between a ball's run and a wider
+///    one, or one the window cuts, it may be the wall between the ball and a poster of
+///    its colour, which filled made the two one region: it counts only if it is a hole,
+///    closed all round by the colour and at most a radius across ([`fill_holes`]).
 /// 2. The centre is found by mean shift with a flat kernel of the marker's radius + 2 px
 ///    (its edge a one-pixel ramp), three steps from the filter's prediction `start` (the
 ///    particles' mean after the motion step): a same-coloured object that touches the ball
@@ -293,7 +294,7 @@ pub(super) struct Region {
 /// darker on the other, is not pulled toward its lit side (a likelihood-weighted centroid
 /// is: the lit side matches the set colour better). Integer arithmetic throughout. Cost:
 /// one table load per window pixel, an HSV conversion for those the table passes, a walk
-/// of the window's pixels not of the colour, and two passes over its marked pixels.
+/// of the rows' short gaps beside a wider run, and two passes over the marked pixels.
 fn refine<T: AsRef<[u8]>>(
     m: &mut MarkerTrack,
     table: &RegionTable,
@@ -350,17 +351,12 @@ fn refine<T: AsRef<[u8]>>(
         for &s in siblings {
             let _ = nearer.push(nearer_on_row(c, s, y));
         }
-        // The row's gaps between members: up to a radius long, their empty cells count as
-        // the colour when telling a ball beside a large region of it (below: the wall's
-        // few pixels do not make a ball and a poster two things there); up to a cell
-        // more, they are where holes can be (`fill_holes`).
-        // The row's runs of members, then its gaps: between two runs no wider than a
-        // ball (a highlight, two balls side by side), or two wider ones (inside a
-        // region), a gap up to a radius long is the colour; between a ball's run and a
-        // wider one or one the window cuts (the wall beside a poster of its colour) it is
-        // a hole only if closed all round (`fill_holes`).
+        // The row's runs of members, then its gaps (step 1 above). A gap left open keeps
+        // its empty cells counted in `gaps` when up to a radius long (they count as the
+        // colour when telling a ball beside a large region of it, below: the wall's few
+        // pixels do not make a ball and a poster two things there), and is a candidate
+        // for `fill_holes` when up to a cell longer.
         let mut runs: HVec<(usize, usize), { MAX_WINDOW as usize + 2 }> = HVec::new();
-        let mut last_member = None;
         for (k, x) in (x0..=x1).enumerate() {
             let w = member(m, table, bit, row, x, &nearer, (core2, ramp));
             cells[k] = w;
@@ -368,23 +364,22 @@ fn refine<T: AsRef<[u8]>>(
             if w >= 128 {
                 let d2c = (x - cx) * (x - cx) + dyc * dyc;
                 ring_hit += u32::from(d2c > ring_in2 && d2c <= r2);
-                match (last_member, runs.last_mut()) {
-                    (Some(last), Some(run)) if last + 1 == k => run.1 = k,
+                match runs.last_mut() {
+                    Some(run) if run.1 + 1 == k => run.1 = k,
                     _ => {
                         let _ = runs.push((k, k));
                     }
                 }
-                last_member = Some(k);
             }
         }
         let base = g + (x0 - ox) as usize;
+        // A run cut by the window's edge may be as wide as a poster.
+        let n = cells.len();
+        let wide = |(l, r): (usize, usize)| r + 1 - l > ball_w || l == 0 || r + 1 == n;
         for pair in runs.windows(2) {
-            let [(a0, a1), (b0, b1)] = [pair[0], pair[1]];
-            // A run cut by the window's edge may be as wide as a poster.
-            let wide =
-                |(l, r): (usize, usize)| r + 1 - l > ball_w || l == 0 || r + 1 == cells.len();
-            let gap = a1 + 1..b0;
-            if gap.len() <= hole_max as usize && wide((a0, a1)) == wide((b0, b1)) {
+            let (a, b) = (pair[0], pair[1]);
+            let gap = a.1 + 1..b.0;
+            if gap.len() <= hole_max as usize && wide(a) == wide(b) {
                 for cell in &mut cells[gap] {
                     marked += u32::from(*cell == 0);
                     *cell = 256;
@@ -394,10 +389,8 @@ fn refine<T: AsRef<[u8]>>(
             }
         }
     }
-    // Holes (a highlight, noise) are filled: the parts of the window not of the colour
-    // closed all round by it and at most a radius across. A gap open at an end, however
-    // narrow, is the wall between the ball and something else of its colour (a poster's
-    // edge: filled, the two were one region and pulled the centre toward it).
+    // The candidates that are holes (a highlight beside a wider run) are filled; the
+    // wall beside a poster is open at its ends, however narrow.
     let (xa, xb) = ((wx - rw).max(0), (wx + rw).min(frame.width() as i32 - 1));
     let window = [xa, y0, xb, y1, ox, oy];
     let (filled, filled_gaps) = fill_holes(&mut grid, window, hole_max, &candidates);
@@ -671,8 +664,8 @@ fn fill_holes(
     let (bx0, by0) = ((xa - ox) as usize, (y0 - oy) as usize);
     let (bx1, by1) = ((xb - ox) as usize, (y1 - oy) as usize);
     let max = max.max(0) as usize;
-    let mut stack: HVec<u16, { SIDE * SIDE }> = HVec::new();
-    let mut part: HVec<u16, { SIDE * SIDE }> = HVec::new();
+    let mut stack: HVec<u16, CANDIDATES> = HVec::new();
+    let mut part: HVec<u16, CANDIDATES> = HVec::new();
     for &(i, _) in candidates {
         let i = i as usize;
         if grid[i] >= WALKED {
