@@ -269,9 +269,14 @@ fn crossing_320_noise_scaled() {
 
 /// The long preset at 320x240, the tracker only (the peer's run of it is `dance_320_peer`
 /// and `dance_640`): about 4 s of the default suite natively, minutes under qemu, so the
-/// emulated runs skip it (`common::skip_when_emulated`). Measured: lost 0.33 %, back within
-/// 8 frames (0.18 %, within 2, before a gap between a ball's run and a wider one stopped
-/// counting as a highlight's hole; 0.50 %, within 9, before a region two same-colour balls
+/// emulated runs skip it (`common::skip_when_emulated`). Measured: lost 0.25 %, back within
+/// 3 frames (0.33 %, within 8, before a disk fitted in a region of its colour was held until
+/// the region is clearly clear: the filters differ from the first such frame on, and the
+/// right hand over the head, half behind the left one in the left view, frames 333-339,
+/// unknown there before, is now followed in one view or both;
+/// 0.18 %, within 2, before a gap between a
+/// ball's run and a wider one stopped counting as a highlight's hole; 0.50 %, within 9,
+/// before a region two same-colour balls
 /// make was split between them: the right hand half behind the left one over the head; 0.59
 /// % before a prediction from one view's ray was loose along it; 0.98 % before a hand seen
 /// by one camera, its elbow by one too, could be found again through its shoulder; 1.45 %
@@ -293,11 +298,6 @@ fn dance_320() {
         &Targets {
             lost_percent: 1.5,
             median_mm: 10.0,
-            // Not met: back within 3 frames. Measured 8: the right hand over the head,
-            // half behind the left one in the left view (frames 333-339), is unknown
-            // there; 2 before a gap between a ball's run and a wider one stopped counting
-            // as a highlight's hole (the wall between a ball and a poster of its colour).
-            back_max: 8,
             ..TARGETS
         },
     );
@@ -371,6 +371,51 @@ fn dance_640() {
             lost_percent: 2.0,
             ..TARGETS
         },
+    );
+}
+
+/// A tall person (shoulders 0.46 m apart, arms 0.65 m) on the long preset at 320x240, up to
+/// frame 260: in the right view the right shoulder's ball (3.6 px) sits against the top
+/// edge of the poster of its colour, one region with it. Its centre is a disk fitted where
+/// the ball's outline meets the wall; when the poster's share of the window dipped under
+/// the fit's threshold the mean shift took over, and the poster's pixels in its kernel
+/// pulled it a little every frame: 5.3 px off in that view for 3 frames, 0.32 m in depth
+/// (frames 229-240), 20 reports over 5 cm. Measured now: longest wrong run 0 frames, 2
+/// reports over 5 cm. About 2 s natively; the emulated runs skip it.
+#[test]
+fn dance_320_tall_shoulder_against_the_poster() {
+    if common::skip_when_emulated(
+        "dance_320_tall_shoulder_against_the_poster",
+        "dance_320 runs the same refinement beside this poster, and tests/determinism.rs \
+         holds its decisions equal to x86_64's",
+    ) {
+        return;
+    }
+    let spec = small("dance")
+        .with_seed(1)
+        .with_person(scene::Person {
+            shoulder_half_width: 0.23,
+            upper_arm: 0.34,
+            forearm: 0.31,
+            position: glam::DVec3::new(0.0, 0.2, 0.0),
+        })
+        .with_frames(260);
+    let (ours, _) = measure_with(&spec, false);
+    let s = ours
+        .markers
+        .iter()
+        .find(|m| m.name == "r_shoulder")
+        .unwrap();
+    let what = ours.summary();
+    assert!(
+        s.longest_wrong <= 2,
+        "r_shoulder wrong for {} frames: {what}",
+        s.longest_wrong
+    );
+    assert!(
+        s.far_3d <= 6,
+        "r_shoulder {} reports over 5 cm: {what}",
+        s.far_3d
     );
 }
 

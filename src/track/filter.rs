@@ -195,6 +195,7 @@ fn sibling_hidden_beside(
 /// Marks a tracked marker lost, remembering where it was last seen.
 fn lose(m: &mut MarkerTrack, view: &mut MarkerView, own: Point, at: u64) {
     m.state = MarkerState::Lost;
+    m.merged = false;
     m.last_known = Some((own, at));
     *view = MarkerView {
         state: MarkerState::Lost,
@@ -398,6 +399,7 @@ fn refine<T: AsRef<[u8]>>(
     gaps -= filled_gaps;
     let ring = (ring_hit * 255).checked_div(ring_px).unwrap_or(0) as u8;
     if marked < m.p.min_region_px.div_ceil(2) {
+        m.merged = false;
         return Region {
             centre: None,
             area: marked,
@@ -446,7 +448,16 @@ fn refine<T: AsRef<[u8]>>(
     // the most disk-like place in the window (a box-filter search over all of it), nearest
     // last frame's position among near-equals.
     let disk_px = (disk_w / 256) as u32;
-    if ring > MERGED_RING && marked + gaps > MERGED_AREA * disk_px.max(1) {
+    // Once fitted, the fit holds until the ring is clearly clear: a ball touching a poster
+    // whose ring hovers about the threshold would else flip to the mean shift, which the
+    // poster's pixels in its kernel pull a little each frame.
+    let ring_min = if m.merged {
+        MERGED_RING_HELD
+    } else {
+        MERGED_RING
+    };
+    m.merged = ring > ring_min && marked + gaps > MERGED_AREA * disk_px.max(1);
+    if m.merged {
         let radius = m.radius_q8.max(256);
         let seed = most_disk_like(&grid, window, radius, previous);
         let (fit, ring_fit, held) = fit_disk(&grid, window, seed, radius);
@@ -604,6 +615,9 @@ fn chroma_sited(row: &[u8], x: i32) -> Option<[u8; 3]> {
 /// A window's ring fuller than this (0..=255) means the ball sits in a larger region of
 /// its colour: the disk fit takes over from the centroid.
 const MERGED_RING: u8 = 90;
+
+/// ...or than this, when last frame's refinement was a fit already.
+const MERGED_RING_HELD: u8 = 45;
 
 /// ...and the window holds more of the colour than this many balls' worth.
 const MERGED_AREA: u32 = 3;

@@ -265,6 +265,8 @@ struct MarkerTrack {
     /// 1/256 of itself per measurement (so a ball half hidden for a second keeps its size;
     /// a person stepping away shrinks it within seconds). Scales the noise.
     size_q8: i32,
+    /// Last frame's refinement was a disk fit in front of a larger region of its colour.
+    merged: bool,
     last_known: Option<(Point, u64)>,
 }
 
@@ -483,6 +485,7 @@ impl CameraTracker {
                 state: MarkerState::Searching,
                 radius_q8: 4 * 256,
                 size_q8: 0,
+                merged: false,
                 last_known: None,
             });
         }

@@ -145,6 +145,7 @@ impl CameraTracker {
         let frame = self.frame();
         let m = &mut self.markers[i];
         m.measured(radius_of_area(blob.area).max(256));
+        m.merged = false;
         let spread = noise_mult(m.radius_q8 as f64 / 256.0 / 2.0);
         let vel_noise = m.noise().1;
         let (vx, vy, vspread) = match last {
