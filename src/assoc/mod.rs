@@ -114,7 +114,8 @@ pub enum Reason {
     /// It jumped away from where its own motion puts it.
     Motion,
     /// Its view is not one whole ball's size: inside a region of its colour much larger
-    /// than a ball (a poster, a rug), or a sliver of a ball all but hidden.
+    /// than a ball (a poster, a rug), or a sliver of a ball all but hidden; or, not reported
+    /// last frame, its views are all disks fitted in front of such a region.
     Region,
     /// A nearer marker of the same colour hides it in a view.
     Hidden,
@@ -649,6 +650,45 @@ impl Assoc {
         }
         self.check_one_ball(left, right, cal);
         self.check_hidden(left, right, cal);
+        self.check_unanchored(left, right);
+    }
+
+    /// A marker not reported last frame is not reported again on views that are all disk
+    /// fits in front of a large region of its colour ([`MarkerView::merged`]): there the
+    /// ball shows only where its outline meets other colours, and a corner of the region
+    /// fits a disk as well (in both views, on one point within the arm's reach). A fit
+    /// may carry a track on, not start one; its views are dropped, and recovery takes a
+    /// ball-shaped region when the ball shows. In `dance` 640x480 with the cameras 1.9 m
+    /// high (seed+3, frames 29-53) the left hand, refused two frames as it swung fast in
+    /// front of the blue box, was then accepted on the box's top corner in both views,
+    /// 20-25 cm off for 23 frames.
+    ///
+    /// [`MarkerView::merged`]: crate::track::MarkerView::merged
+    fn check_unanchored(&mut self, left: &mut CameraTracker, right: &mut CameraTracker) {
+        for i in 0..self.n {
+            if matches!(self.verdicts[i].status, Status::Tracked | Status::OneView) {
+                continue;
+            }
+            let w = self.work[i];
+            let reported = if w.live[0] && w.live[1] {
+                w.accepted
+            } else {
+                (0..2).any(|k| w.live[k] && w.one_view_ok[k])
+            };
+            let views = [left.views()[i], right.views()[i]];
+            if !reported || (0..2).any(|k| w.live[k] && !views[k].merged) {
+                continue;
+            }
+            let w = &mut self.work[i];
+            w.accepted = false;
+            w.est = None;
+            w.reason = Some(Reason::Region);
+            for side in [Side::Left, Side::Right] {
+                if self.work[i].live[side.index()] {
+                    self.veto(i, side, left, right);
+                }
+            }
+        }
     }
 
     /// Two same-colour markers, each seen in a different camera only, whose two views

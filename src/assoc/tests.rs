@@ -343,6 +343,66 @@ fn a_hand_hidden_from_one_camera_at_the_start_is_found_in_the_other() {
     assert_right_view_on_its_ball(&rig, 5);
 }
 
+/// One frame of `balls` over flat `squares` (see [`render_with`]) in both views.
+fn step_over(
+    rig: &mut Rig,
+    balls: &[(DVec3, [u8; 3])],
+    squares: &[(DVec3, f64, [u8; 3], bool)],
+) -> [Verdict; 6] {
+    let (lb, rb) = (
+        render_with(&rig.cal.left, balls, squares),
+        render_with(&rig.cal.right, balls, squares),
+    );
+    let lf = YuyvFrame::new_checked(&lb[..], W, H).unwrap();
+    let rf = YuyvFrame::new_checked(&rb[..], W, H).unwrap();
+    rig.left.track_phase(&lf);
+    rig.right.track_phase(&rf);
+    rig.assoc.step(
+        &mut rig.left,
+        &mut rig.right,
+        Some(&lf),
+        Some(&rf),
+        &rig.cal,
+    );
+    std::array::from_fn(|i| rig.assoc.verdicts()[i])
+}
+
+#[test]
+fn a_disk_fitted_in_a_region_of_its_colour_carries_a_track_but_does_not_start_one() {
+    let (mut rig, _) = started_on_tpose();
+    // A hand-coloured cushion, 40 cm square, 30 cm behind the right hand, its top edge
+    // 6 cm below the hand's centre; the forearm swings down until the ball overlaps it.
+    let cushion = [(DVec3::new(-0.78, 1.45 - 0.06 - 0.2, -0.3), 0.2, BLUE, false)];
+    let elbow = tpose()[4];
+    let forearm = tpose()[5].distance(elbow);
+    let hand = |down: f64| {
+        let a = (down / forearm).asin();
+        elbow + DVec3::new(-forearm * a.cos(), -forearm * a.sin(), 0.0)
+    };
+    let at = |down: f64| {
+        let mut p = tpose();
+        p[5] = hand(down);
+        person(&p)
+    };
+    let mut v = step_over(&mut rig, &at(0.0), &cushion);
+    for k in 1..=8 {
+        v = step_over(&mut rig, &at(0.01 * k as f64), &cushion);
+    }
+    // In both views the ball is one region with the cushion: its centre is a disk fit,
+    // and the track it carries on is kept.
+    let fitted = |rig: &Rig| rig.left.views()[5].merged && rig.right.views()[5].merged;
+    assert!(fitted(&rig));
+    assert_eq!(v[5].status, Status::Tracked, "{:?}", v[5]);
+    // Measured: 9 mm off.
+    let off = v[5].world.unwrap().distance(hand(0.08));
+    assert!(off < 0.02, "{off} m off");
+    // Had the marker not been reported last frame, the same fits would not start it again.
+    rig.assoc.verdicts[5].status = Status::Rejected(Reason::Motion);
+    let v = step_over(&mut rig, &at(0.08), &cushion);
+    assert_eq!(v[5].status, Status::Rejected(Reason::Region), "{:?}", v[5]);
+    assert!(!rig.left.is_tracked(5) && !rig.right.is_tracked(5));
+}
+
 #[test]
 fn a_hand_lost_for_a_while_is_not_found_beyond_its_arms_reach() {
     let (mut rig, balls) = started_on_tpose();

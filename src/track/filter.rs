@@ -164,6 +164,7 @@ impl CameraTracker {
             likelihood: (sum / n as u64) as u16,
             radius: Q8::from_bits(m.radius_q8),
             ring: region.ring,
+            merged: region.merged,
             low: (low * 255 / n) as u8,
         };
     }

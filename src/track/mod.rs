@@ -209,6 +209,10 @@ pub struct MarkerView {
     /// How much of the ring around the marker's disk has its colour, 0..=255 (see
     /// the tracker's local region measure): high when the marker sits in a large region of its colour.
     pub ring: u8,
+    /// The ball is in front of a larger region of its colour (a cushion, a box): its
+    /// outline shows only where it meets other colours, and `position` is a disk fitted
+    /// there, which may as well be a corner of the region.
+    pub merged: bool,
     /// Share of particles below `low_likelihood`, 0..=255.
     pub low: u8,
 }
@@ -224,6 +228,7 @@ impl MarkerView {
         likelihood: 0,
         radius: Q8::ZERO,
         ring: 0,
+        merged: false,
         low: 255,
     };
 }
