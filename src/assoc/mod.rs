@@ -653,15 +653,18 @@ impl Assoc {
         self.check_unanchored(left, right);
     }
 
-    /// A marker not reported last frame is not reported again on views that are all disk
+    /// A marker not reported last frame is not re-acquired on views that are all disk
     /// fits in front of a large region of its colour ([`MarkerView::merged`]): there the
     /// ball shows only where its outline meets other colours, and a corner of the region
     /// fits a disk as well (in both views, on one point within the arm's reach). A fit
-    /// may carry a track on, not start one; its views are dropped, and recovery takes a
-    /// ball-shaped region when the ball shows. In `dance` 640x480 with the cameras 1.9 m
+    /// may carry a track on, not start one; its live views are dropped, and recovery takes
+    /// a ball-shaped region when the ball shows. In `dance` 640x480 with the cameras 1.9 m
     /// high (seed+3, frames 29-53) the left hand, refused two frames as it swung fast in
     /// front of the blue box, was then accepted on the box's top corner in both views,
-    /// 20-25 cm off for 23 frames.
+    /// 20-25 cm off for 23 frames. (A respawn later this frame is on a ball-shaped region;
+    /// if the filter's first refinement next frame is a fit, that carries the new track
+    /// on. Verdicts are per marker: after an exchange of two same-colour filters, each is
+    /// judged by its new marker's last verdict.)
     ///
     /// [`MarkerView::merged`]: crate::track::MarkerView::merged
     fn check_unanchored(&mut self, left: &mut CameraTracker, right: &mut CameraTracker) {
@@ -670,24 +673,17 @@ impl Assoc {
                 continue;
             }
             let w = self.work[i];
-            let reported = if w.live[0] && w.live[1] {
-                w.accepted
-            } else {
-                (0..2).any(|k| w.live[k] && w.one_view_ok[k])
-            };
+            let reported = w.respawned
+                || if w.live[0] && w.live[1] {
+                    w.accepted
+                } else {
+                    (0..2).any(|k| w.live[k] && w.one_view_ok[k])
+                };
             let views = [left.views()[i], right.views()[i]];
             if !reported || (0..2).any(|k| w.live[k] && !views[k].merged) {
                 continue;
             }
-            let w = &mut self.work[i];
-            w.accepted = false;
-            w.est = None;
-            w.reason = Some(Reason::Region);
-            for side in [Side::Left, Side::Right] {
-                if self.work[i].live[side.index()] {
-                    self.veto(i, side, left, right);
-                }
-            }
+            self.drop_views(i, Reason::Region, left, right);
         }
     }
 
@@ -863,10 +859,21 @@ impl Assoc {
     /// reported this frame, and its live views are dropped (recovery finds it when it
     /// shows).
     fn hide(&mut self, k: usize, left: &mut CameraTracker, right: &mut CameraTracker) {
+        self.drop_views(k, Reason::Hidden, left, right);
+    }
+
+    /// Marker `k` is not reported this frame, for `reason`, and its live views are dropped.
+    fn drop_views(
+        &mut self,
+        k: usize,
+        reason: Reason,
+        left: &mut CameraTracker,
+        right: &mut CameraTracker,
+    ) {
         let w = &mut self.work[k];
         w.accepted = false;
         w.est = None;
-        w.reason = Some(Reason::Hidden);
+        w.reason = Some(reason);
         for side in [Side::Left, Side::Right] {
             if self.work[k].live[side.index()] {
                 self.veto(k, side, left, right);

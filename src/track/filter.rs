@@ -449,9 +449,10 @@ fn refine<T: AsRef<[u8]>>(
     // the most disk-like place in the window (a box-filter search over all of it), nearest
     // last frame's position among near-equals.
     let disk_px = (disk_w / 256) as u32;
-    // Once fitted, the fit holds until the ring is clearly clear: a ball touching a poster
-    // whose ring hovers about the threshold would else flip to the mean shift, which the
-    // poster's pixels in its kernel pull a little each frame.
+    // Once fitted, the fit holds while the ring stays over MERGED_RING_HELD (and the area
+    // over MERGED_AREA balls): a ball touching a poster, its ring hovering about
+    // MERGED_RING, would else flip to the mean shift, which the poster's pixels in its
+    // kernel pull a little each frame.
     let ring_min = if m.merged {
         MERGED_RING_HELD
     } else {

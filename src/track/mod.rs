@@ -209,9 +209,10 @@ pub struct MarkerView {
     /// How much of the ring around the marker's disk has its colour, 0..=255 (see
     /// the tracker's local region measure): high when the marker sits in a large region of its colour.
     pub ring: u8,
-    /// The ball is in front of a larger region of its colour (a cushion, a box): its
-    /// outline shows only where it meets other colours, and `position` is a disk fitted
-    /// there, which may as well be a corner of the region.
+    /// The refinement took this view for a ball in front of a larger region of its colour
+    /// (a cushion, a box), whose outline shows only where it meets other colours:
+    /// `position` is a disk fitted there, which may instead be a corner of the region.
+    /// False unless tracked.
     pub merged: bool,
     /// Share of particles below `low_likelihood`, 0..=255.
     pub low: u8,
@@ -270,7 +271,8 @@ struct MarkerTrack {
     /// 1/256 of itself per measurement (so a ball half hidden for a second keeps its size;
     /// a person stepping away shrinks it within seconds). Scales the noise.
     size_q8: i32,
-    /// Last frame's refinement was a disk fit in front of a larger region of its colour.
+    /// Last frame's refinement was a disk fit in front of a larger region of its colour
+    /// (false when not tracked).
     merged: bool,
     last_known: Option<(Point, u64)>,
 }
@@ -772,6 +774,7 @@ impl CameraTracker {
             if m.state == MarkerState::Tracked {
                 m.state = MarkerState::Lost;
             }
+            m.merged = false;
             *view = MarkerView {
                 state: m.state,
                 recoveries: view.recoveries,

@@ -246,6 +246,7 @@ impl CameraTracker {
             }
             m.state = MarkerState::Lost;
         }
+        m.merged = false;
         self.views[i] = MarkerView {
             state: m.state,
             recoveries: self.views[i].recoveries,
@@ -307,6 +308,7 @@ impl CameraTracker {
         std::mem::swap(&mut x.state, &mut y.state);
         std::mem::swap(&mut x.radius_q8, &mut y.radius_q8);
         std::mem::swap(&mut x.size_q8, &mut y.size_q8);
+        std::mem::swap(&mut x.merged, &mut y.merged);
         std::mem::swap(&mut x.last_known, &mut y.last_known);
         // The followed colour is the ball's under that filter (their set colours are one).
         std::mem::swap(&mut x.model, &mut y.model);
