@@ -139,8 +139,26 @@ impl Rig {
         right: &[(DVec3, [u8; 3])],
     ) -> [Verdict; 6] {
         let (lb, rb) = (render(&self.cal.left, left), render(&self.cal.right, right));
-        let lf = YuyvFrame::new_checked(&lb[..], W, H).unwrap();
-        let rf = YuyvFrame::new_checked(&rb[..], W, H).unwrap();
+        self.step_frames(&lb, &rb)
+    }
+
+    /// One frame of `balls` over flat `squares` (see [`render_with`]) in both views.
+    fn step_over(
+        &mut self,
+        balls: &[(DVec3, [u8; 3])],
+        squares: &[(DVec3, f64, [u8; 3], bool)],
+    ) -> [Verdict; 6] {
+        let (lb, rb) = (
+            render_with(&self.cal.left, balls, squares),
+            render_with(&self.cal.right, balls, squares),
+        );
+        self.step_frames(&lb, &rb)
+    }
+
+    /// One frame of the rendered YUYV pictures `lb` (left) and `rb` (right).
+    fn step_frames(&mut self, lb: &[u8], rb: &[u8]) -> [Verdict; 6] {
+        let lf = YuyvFrame::new_checked(lb, W, H).unwrap();
+        let rf = YuyvFrame::new_checked(rb, W, H).unwrap();
         self.left.track_phase(&lf);
         self.right.track_phase(&rf);
         self.assoc.step(
@@ -343,30 +361,6 @@ fn a_hand_hidden_from_one_camera_at_the_start_is_found_in_the_other() {
     assert_right_view_on_its_ball(&rig, 5);
 }
 
-/// One frame of `balls` over flat `squares` (see [`render_with`]) in both views.
-fn step_over(
-    rig: &mut Rig,
-    balls: &[(DVec3, [u8; 3])],
-    squares: &[(DVec3, f64, [u8; 3], bool)],
-) -> [Verdict; 6] {
-    let (lb, rb) = (
-        render_with(&rig.cal.left, balls, squares),
-        render_with(&rig.cal.right, balls, squares),
-    );
-    let lf = YuyvFrame::new_checked(&lb[..], W, H).unwrap();
-    let rf = YuyvFrame::new_checked(&rb[..], W, H).unwrap();
-    rig.left.track_phase(&lf);
-    rig.right.track_phase(&rf);
-    rig.assoc.step(
-        &mut rig.left,
-        &mut rig.right,
-        Some(&lf),
-        Some(&rf),
-        &rig.cal,
-    );
-    std::array::from_fn(|i| rig.assoc.verdicts()[i])
-}
-
 #[test]
 fn a_disk_fitted_in_a_region_of_its_colour_carries_a_track_but_does_not_start_one() {
     let (mut rig, _) = started_on_tpose();
@@ -384,9 +378,9 @@ fn a_disk_fitted_in_a_region_of_its_colour_carries_a_track_but_does_not_start_on
         p[5] = hand(down);
         person(&p)
     };
-    let mut v = step_over(&mut rig, &at(0.0), &cushion);
+    let mut v = rig.step_over(&at(0.0), &cushion);
     for k in 1..=8 {
-        v = step_over(&mut rig, &at(0.01 * k as f64), &cushion);
+        v = rig.step_over(&at(0.01 * k as f64), &cushion);
     }
     // In both views the ball is one region with the cushion: its centre is a disk fit,
     // and the track it carries on is kept.
@@ -398,7 +392,7 @@ fn a_disk_fitted_in_a_region_of_its_colour_carries_a_track_but_does_not_start_on
     assert!(off < 0.02, "{off} m off");
     // Had the marker not been reported last frame, the same fits would not start it again.
     rig.assoc.verdicts[5].status = Status::Rejected(Reason::Motion);
-    let v = step_over(&mut rig, &at(0.08), &cushion);
+    let v = rig.step_over(&at(0.08), &cushion);
     assert_eq!(v[5].status, Status::Rejected(Reason::Region), "{:?}", v[5]);
     assert!(!rig.left.is_tracked(5) && !rig.right.is_tracked(5));
 }
@@ -694,22 +688,7 @@ fn a_region_of_a_marker_colour_in_the_room_at_the_start_is_a_distractor() {
         (shirt, 0.12, RED, false),
         (pouf, 0.12, GREEN, true),
     ];
-    let balls = person(&tpose());
-    let (lb, rb) = (
-        render_with(&rig.cal.left, &balls, &squares),
-        render_with(&rig.cal.right, &balls, &squares),
-    );
-    let lf = YuyvFrame::new_checked(&lb[..], W, H).unwrap();
-    let rf = YuyvFrame::new_checked(&rb[..], W, H).unwrap();
-    rig.left.track_phase(&lf);
-    rig.right.track_phase(&rf);
-    rig.assoc.step(
-        &mut rig.left,
-        &mut rig.right,
-        Some(&lf),
-        Some(&rf),
-        &rig.cal,
-    );
+    rig.step_over(&person(&tpose()), &squares);
     assert!(rig.assoc.started());
     let regions: Vec<Distractor> = rig
         .assoc
